@@ -1,0 +1,108 @@
+"""Fixtures: tiny Minari datasets built locally (no network, no jax), a D4RL-format file, and a script runner."""
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import gymnasium_robotics
+import h5py
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+gym.register_envs(gymnasium_robotics)
+
+
+def import_script(name):
+    """Import a top-level script as a module (its main block does not run)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+explore = import_script("explore_baseline")
+
+
+def collect_random_episodes(task_name, num_episodes, seed):
+    """Random-action episodes in the task's maze, continuing (no goal termination), as Minari stores them."""
+    import minari.data_collector.episode_buffer as episode_buffer
+
+    task = explore.TASKS[task_name]
+    extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
+    env = gym.make(task.gym_id, maze_map=[list(row) for row in task.maze_map], continuing_task=True,
+                   max_episode_steps=task.max_episode_steps, **extra)
+    env.action_space.seed(seed)
+    episodes = []
+    for index in range(num_episodes):
+        obs, info = env.reset(seed=seed + index)
+        observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
+        done = False
+        while not done:
+            action = env.action_space.sample()
+            obs, reward, terminated, truncated, info = env.step(action)
+            observations.append(obs), actions.append(action), rewards.append(reward)
+            terminations.append(terminated), truncations.append(truncated)
+            done = terminated or truncated
+        stacked = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+        episodes.append(episode_buffer.EpisodeBuffer(
+            id=index, seed=seed + index, observations=stacked, actions=np.stack(actions), rewards=rewards,
+            terminations=terminations, truncations=truncations))
+    return env, episodes
+
+
+def make_minari_dataset(dataset_id, task_name, num_episodes, seed=0):
+    import minari
+
+    env, episodes = collect_random_episodes(task_name, num_episodes, seed)
+    return minari.create_dataset_from_buffers(dataset_id, episodes, env=env.spec, algorithm_name="random",
+                                              description="random actions, built by the tests")
+
+
+@pytest.fixture(scope="session")
+def datasets(tmp_path_factory):
+    """Tiny Minari datasets in a temporary MINARI_DATASETS_PATH and a D4RL-format .hdf5 of the same antmaze data."""
+    root = tmp_path_factory.mktemp("minari")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    antmaze = make_minari_dataset("test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20)  # 2000 steps
+    make_minari_dataset("test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10)  # 3000 steps
+    hdf5_path = root / "antmaze-tiny-d4rl.hdf5"
+    with h5py.File(hdf5_path, "w") as file:
+        columns = {key: [] for key in ("observations", "actions", "rewards", "terminals", "timeouts")}
+        for episode in antmaze.iterate_episodes():
+            obs = explore.flatten_observation("antmaze", episode.observations)
+            columns["observations"].append(obs[:-1]), columns["actions"].append(episode.actions)
+            columns["rewards"].append(episode.rewards), columns["terminals"].append(episode.terminations)
+            columns["timeouts"].append(episode.truncations)
+        for key, value in columns.items():
+            file.create_dataset(key, data=np.concatenate(value))
+    return {"root": root, "antmaze_id": "test/antmaze-tiny/random-v0", "pointmaze_id": "test/pointmaze-umaze/random-v0",
+            "hdf5": hdf5_path}
+
+
+def run_script(script, *args, cwd, check=True, timeout=600):
+    """Run a script in a subprocess (cwd keeps runs/ out of the repo); print its output on failure."""
+    result = subprocess.run([sys.executable, str(REPO / script), *map(str, args)], cwd=cwd, capture_output=True,
+                            text=True, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    if check and result.returncode != 0:
+        print(result.stdout[-5000:], result.stderr[-5000:])
+        raise AssertionError(f"{script} exited with {result.returncode}")
+    return result
+
+
+def read_scalars(run_dir):
+    """{tag: [(step, value), ...]} from the TensorBoard event files of a run."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    accumulator.Reload()
+    return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+
+
+def only_run(cwd):
+    runs = sorted((Path(cwd) / "runs").iterdir())
+    assert len(runs) == 1, runs
+    return runs[0]
