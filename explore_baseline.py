@@ -7,7 +7,9 @@ Docs: docs/explore_baseline.md
 Usage: python explore_baseline.py --env antmaze-large-diverse-v2
 """
 
+import contextlib
 import importlib.metadata
+import io
 import os
 import random
 import socket
@@ -17,15 +19,17 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple, Optional
 
 import gymnasium as gym
-import gymnasium_robotics
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from gymnasium_robotics.envs.maze import maps
 from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
+
+with contextlib.redirect_stderr(io.StringIO()):  # gymnasium-robotics prints an unrelated Adroit notice at import
+    import gymnasium_robotics
+    from gymnasium_robotics.envs.maze import maps
 
 
 @dataclass
@@ -221,6 +225,11 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
     env = gym.wrappers.TransformObservation(env, lambda obs: flatten_observation(task.domain, obs), flat_space)
     env = gym.wrappers.RecordEpisodeStatistics(env)
     return gym.wrappers.ClipAction(env)
+
+
+def training_reward(task, reward):
+    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1), kitchen is raw."""
+    return reward if task.domain == "kitchen" else reward - 1.0
 
 
 def episode_success(task, info):
@@ -585,9 +594,9 @@ class RLPDAgent(nn.Module):
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
 
     def make_optimizers(self, args):
-        fused = dict(fused=True) if self.log_alpha.device.type in ("cpu", "cuda") else {}  # fused Adam: 1.28x -> 1.07x of JAX on CPU
-        return {"actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, **fused),
-                "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, **fused),
+        # fused Adam: one kernel for all parameters (1.28x -> 1.07x of the JAX update time on CPU, shared/PERF.md)
+        return {"actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+                "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
                 "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr)}
 
 
@@ -638,6 +647,19 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     optimizers["alpha"].step()
     return {"qf_loss": qf_loss.detach(), "q_values": q_values.detach(), "actor_loss": policy_loss.detach(),
             "alpha_loss": alpha_loss.detach(), "entropy": entropy.detach(), "alpha": alpha}
+
+
+def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
+    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
+    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
+    if relabel_type == "gt":
+        rewards, masks = offline.rewards, offline.masks
+    else:
+        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
+        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
+    if use_rnd:
+        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
+    return offline._replace(rewards=rewards, masks=masks)
 
 
 def interleave(offline, online, num_minibatches):
@@ -708,8 +730,6 @@ if __name__ == "__main__":
     gym.register_envs(gymnasium_robotics)
     if not 0.0 <= args.offline_ratio <= 1.0:
         fail(f"--offline-ratio must lie in [0, 1], got {args.offline_ratio}")
-    checkpoint = load_checkpoint(args.resume, args) if args.resume else None
-    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
 
     # TRY NOT TO MODIFY: seeding
     # [shared:seeding] begin
@@ -721,11 +741,13 @@ if __name__ == "__main__":
     # [shared:seeding] end
 
     env = make_env(task)
-    eval_env = make_env(task, eval_env=True, video_folder=f"videos/{run_name}" if args.capture_video else None,
-                        episodes_per_video=args.eval_episodes)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -action_dim / 2
+    checkpoint = load_checkpoint(args.resume, args) if args.resume else None
+    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    eval_env = make_env(task, eval_env=True, video_folder=f"videos/{run_name}" if args.capture_video else None,
+                        episodes_per_video=args.eval_episodes)
 
     # TRY NOT TO MODIFY: tracking
     # [shared:tracking] begin
@@ -745,7 +767,7 @@ if __name__ == "__main__":
     offline_buffer, dataset_min_reward = None, 0.0
     if args.offline_ratio > 0:
         dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
-        rewards = dataset.rewards - 1.0 if task.domain != "kitchen" else dataset.rewards  # mazes: {0, 1} -> {-1, 0}
+        rewards = training_reward(task, dataset.rewards)
         offline_buffer = ReplayBuffer(obs_dim, action_dim, len(rewards), device)
         offline_buffer.extend(observations=dataset.observations, actions=np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5),
                               rewards=rewards, masks=1.0 - dataset.terminals, next_observations=dataset.next_observations)
@@ -756,9 +778,10 @@ if __name__ == "__main__":
     agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, action_dim, args.hidden_dim).to(device)
-    optimizers = {**agent.make_optimizers(args), "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4),
-                  "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4)}
+    optimizers = {**agent.make_optimizers(args), "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
+                  "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True)}
     loss_fns = compile_loss_fns(args.compile)
+    reward_model_used = offline_buffer is not None and args.offline_relabel_type != "gt"  # else the reference trains it unused
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
     free_cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
@@ -819,8 +842,7 @@ if __name__ == "__main__":
             visited_cells.add(tuple(int(v[0]) for v in maze_cell_of(task, obs[:2])))
         next_obs, reward, terminated, truncated, info = env.step(action)
         # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
-        train_reward = reward - 1.0 if task.domain != "kitchen" else reward  # mazes: -1 per step, 0 at the goal
-        online_buffer.add(obs, action, train_reward, 1.0 - float(terminated), next_obs)
+        online_buffer.add(obs, action, training_reward(task, reward), 1.0 - float(terminated), next_obs)
         newest = (torch.as_tensor(obs, device=device)[None], torch.as_tensor(action, dtype=torch.float32, device=device)[None])
         if episode_success(task, info) and first_goal_step is None:
             first_goal_step = global_step + 1
@@ -837,19 +859,13 @@ if __name__ == "__main__":
         if global_step >= args.learning_starts:
             online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
             offline = None
-            if offline_buffer is not None:
-                offline = offline_buffer.sample(args.utd_ratio * offline_per_minibatch)
-                predicted_reward, predicted_mask = reward_model.predict(offline.observations, offline.actions)
-                labels = {"min": torch.full_like(offline.rewards, dataset_min_reward), "pred": predicted_reward, "gt": offline.rewards}
-                # the reward model's mask head labels offline terminals, also before it trains (as the reference)
-                offline = offline._replace(rewards=labels[args.offline_relabel_type],
-                                           masks=offline.masks if args.offline_relabel_type == "gt" else predicted_mask)
-                if args.rnd_offline:  # ExPLORe: optimistic offline reward = label + RND novelty
-                    offline = offline._replace(rewards=offline.rewards + rnd.bonus(offline.observations, offline.actions))
+            if offline_buffer is not None:  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
+                offline = label_offline_batch(offline_buffer.sample(args.utd_ratio * offline_per_minibatch), args.offline_relabel_type,
+                                              dataset_min_reward, reward_model, rnd, args.rnd_offline)
             online_rewards = online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
             batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
             losses = rlpd_update(agent, optimizers, batch, args, loss_fns)
-        if global_step >= args.rm_learning_starts and online is not None:
+        if global_step >= args.rm_learning_starts and online is not None and reward_model_used:
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio)
         if global_step >= args.rnd_learning_starts:  # RND trains on the single newest transition

@@ -58,7 +58,8 @@ def make_minari_dataset(dataset_id, task_name, num_episodes, seed=0):
     import minari
 
     env, episodes = collect_random_episodes(task_name, num_episodes, seed)
-    return minari.create_dataset_from_buffers(dataset_id, episodes, env=env.spec, algorithm_name="random",
+    return minari.create_dataset_from_buffers(dataset_id, episodes, env=env.spec, eval_env=env.spec, algorithm_name="random",
+                                              author="tests", author_email="tests@localhost", code_permalink="tests/conftest.py",
                                               description="random actions, built by the tests")
 
 
@@ -85,8 +86,9 @@ def datasets(tmp_path_factory):
 
 def run_script(script, *args, cwd, check=True, timeout=600):
     """Run a script in a subprocess (cwd keeps runs/ out of the repo); print its output on failure."""
+    Path(cwd).mkdir(parents=True, exist_ok=True)
     result = subprocess.run([sys.executable, str(REPO / script), *map(str, args)], cwd=cwd, capture_output=True,
-                            text=True, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+                            text=True, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"})
     if check and result.returncode != 0:
         print(result.stdout[-5000:], result.stderr[-5000:])
         raise AssertionError(f"{script} exited with {result.returncode}")

@@ -1,0 +1,178 @@
+"""The task and dataset layer (the shared blocks `tasks` and `load-dataset`), with the pitfalls of USERS.md §3."""
+
+import time
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+from conftest import explore, run_script
+from gymnasium_robotics.envs.maze import maps
+
+
+def test_task_table_has_every_documented_name():
+    for maze in ("umaze", "umaze-diverse", "medium-play", "medium-diverse", "large-play", "large-diverse"):
+        assert f"antmaze-{maze}-v2" in explore.TASKS
+    for maze in ("medium-play", "medium-diverse", "large-play", "large-diverse"):
+        for suffix in ("-2", "-3", "-4"):
+            assert f"antmaze-{maze}-v2{suffix}" in explore.TASKS
+    for name in ("kitchen-complete-v0", "kitchen-partial-v0", "kitchen-mixed-v0", "pointmaze-umaze-v2",
+                 "pointmaze-medium-v2", "pointmaze-large-v2", "pointmaze-large-v2-3"):
+        assert name in explore.TASKS
+    assert explore.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
+    assert explore.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"  # goal-agnostic data
+    assert explore.TASKS["kitchen-mixed-v0"].kitchen_tasks == ("microwave", "kettle", "bottom burner", "light switch")
+
+
+@pytest.mark.parametrize("name, goal_cell", [
+    ("antmaze-large-diverse-v2", (7, 9)), ("antmaze-large-diverse-v2-2", (7, 2)), ("antmaze-large-play-v2-3", (1, 10)),
+    ("antmaze-large-diverse-v2-4", (7, 6)), ("antmaze-medium-diverse-v2", (6, 6)), ("antmaze-medium-play-v2-2", (1, 5)),
+    ("antmaze-medium-diverse-v2-3", (6, 1)), ("antmaze-medium-diverse-v2-4", (6, 3)), ("antmaze-umaze-v2", (3, 1)),
+    ("pointmaze-large-v2-3", (1, 10)), ("pointmaze-medium-v2", (6, 6)),
+])
+def test_start_and_goal_cells(name, goal_cell):
+    task = explore.TASKS[name]
+    env = explore.make_env(task)
+    obs, _ = env.reset(seed=0)
+    assert tuple(int(v[0]) for v in explore.maze_cell_of(task, obs[:2])) == (1, 1)
+    assert tuple(int(v[0]) for v in explore.maze_cell_of(task, env.unwrapped.goal)) == goal_cell
+    assert env.unwrapped.continuing_task is False  # the episode ends at the goal (P5)
+    assert env.spec.max_episode_steps == task.max_episode_steps
+
+
+def test_antmaze_observation_is_d4rl_layout():
+    env = explore.make_env(explore.TASKS["antmaze-large-diverse-v2"])
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (29,) and obs.dtype == np.float32  # 27-dim ant state without contact forces (P8), xy first
+    np.testing.assert_allclose(obs[:2], env.unwrapped.data.qpos[:2], atol=1e-6)
+    np.testing.assert_allclose(obs[2:17], env.unwrapped.data.qpos[2:15].tolist() + env.unwrapped.data.qvel[:2].tolist(), atol=1e-5)
+
+
+def test_cell_helper_matches_gymnasium_robotics():
+    for name in ("antmaze-large-diverse-v2", "pointmaze-medium-v2"):
+        task = explore.TASKS[name]
+        maze = explore.make_env(task).unwrapped.maze
+        cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+        centres = np.array([maze.cell_rowcol_to_xy(np.array(cell)) for cell in cells])
+        jitter = 0.49 * maze.maze_size_scaling * np.array([1.0, -1.0])  # still inside the same cell
+        for offset in (0.0, jitter, -jitter):
+            row, col = explore.maze_cell_of(task, centres + offset)
+            assert list(zip(row, col)) == cells
+
+
+def test_eval_maze_is_not_mirrored_against_the_collection_maze():
+    # Minari#304: a recovered eval env can be mirrored; our maps must have the free cells of the data's collection maps
+    collection = {"large-diverse": maps.LARGE_MAZE_DIVERSE_GR, "large-play": maps.LARGE_MAZE,
+                  "medium-diverse": maps.MEDIUM_MAZE_DIVERSE_GR, "umaze": maps.U_MAZE}
+    for maze, layout in collection.items():
+        ours = explore.TASKS[f"antmaze-{maze}-v2"].maze_map
+        assert [[cell == 1 for cell in row] for row in ours] == [[cell == 1 for cell in row] for row in layout]
+
+
+def test_training_reward_convention():
+    assert explore.training_reward(explore.TASKS["antmaze-large-diverse-v2"], np.array([0.0, 1.0])).tolist() == [-1.0, 0.0]
+    assert explore.training_reward(explore.TASKS["pointmaze-umaze-v2"], 1.0) == 0.0
+    assert explore.training_reward(explore.TASKS["kitchen-mixed-v0"], 3.0) == 3.0
+
+
+def test_timeout_is_not_a_terminal():
+    task = explore.TASKS["antmaze-tiny-v0"]
+    env = explore.make_env(task)
+    env.reset(seed=0)
+    for _ in range(task.max_episode_steps):
+        _, reward, terminated, truncated, info = env.step(np.zeros(8))
+    assert truncated and not terminated and reward == 0.0 and not info["success"]
+
+
+def test_kitchen_envs_and_observation():
+    task = explore.TASKS["kitchen-mixed-v0"]
+    train_env, eval_env = explore.make_env(task), explore.make_env(task, eval_env=True)
+    obs, _ = train_env.reset(seed=0)
+    qpos = train_env.unwrapped.data.qpos  # 9 robot joints, then 21 object joints
+    assert obs.shape == (30,) and len(qpos) == 30
+    np.testing.assert_allclose(obs, qpos, atol=0.02)  # robot qpos + object qpos (the env adds small observation noise)
+    assert not train_env.unwrapped.remove_task_when_completed and not train_env.unwrapped.terminate_on_tasks_completed
+    assert eval_env.unwrapped.remove_task_when_completed and eval_env.unwrapped.terminate_on_tasks_completed
+    _, _, _, _, info = train_env.step(np.zeros(9))
+    assert explore.episode_success(task, info) is False
+
+
+def check_boundaries(data, num_episodes):
+    assert data.episode_ends.sum() == num_episodes and data.episode_ends[-1]
+    inside = ~data.episode_ends[:-1]
+    # next_observations never cross an episode, and follow on exactly inside one
+    np.testing.assert_array_equal(data.next_observations[:-1][inside], data.observations[1:][inside])
+    assert (np.linalg.norm(data.next_observations[:-1][~inside] - data.observations[1:][~inside], axis=-1) > 1e-6).all()
+
+
+def test_minari_flattening_and_boundaries(datasets):
+    task = explore.TASKS["antmaze-tiny-v0"]
+    data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])
+    assert data.observations.shape == (2000, 29) and data.actions.shape == (2000, 8)
+    assert np.flatnonzero(data.episode_ends).tolist() == list(range(99, 2000, 100))
+    check_boundaries(data, 20)
+    by_directory = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"]))
+    np.testing.assert_array_equal(by_directory.observations, data.observations)
+
+
+def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
+    task = explore.TASKS["antmaze-tiny-v0"]
+    minari_data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])
+    data = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["hdf5"]))
+    # d4rl.qlearning_dataset drops the step at each timeout (its next observation is the next episode's first)
+    assert len(data.observations) == 2000 - 20
+    check_boundaries(data, 20)
+    keep = np.ones(2000, dtype=bool)
+    keep[99::100] = False
+    np.testing.assert_array_equal(data.observations, minari_data.observations[keep])
+    np.testing.assert_array_equal(data.next_observations, minari_data.next_observations[keep])
+    with h5py.File(datasets["hdf5"]) as file:
+        np.savez(tmp_path / "same.npz", **{key: file[key][()] for key in file})
+    from_npz = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "same.npz"))
+    np.testing.assert_array_equal(from_npz.observations, data.observations)
+
+
+def test_unknown_env_lists_valid_names(tmp_path):
+    result = run_script("explore_baseline.py", "--env", "antmaze-huge-v9", cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "unknown --env 'antmaze-huge-v9'" in result.stderr and "antmaze-large-diverse-v2-3" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_missing_dataset_says_how_to_get_it_without_retrying(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))
+    start = time.time()
+    result = run_script("explore_baseline.py", "--env", "antmaze-large-diverse-v2", cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "minari download D4RL/antmaze/large-diverse-v1" in result.stderr and "--dataset-path" in result.stderr
+    assert str(tmp_path / "empty") in result.stderr
+    assert time.time() - start < 25  # the downloader's retry loop would take ~23 s on its own
+
+
+def test_size_mismatch_names_both_sizes(datasets, tmp_path):
+    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["pointmaze_id"],
+                        cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    # flattened as antmaze data (achieved_goal ++ observation): 2 + 4
+    assert "observation size 6 and action size 2" in result.stderr and "has 29 and 8" in result.stderr
+
+
+def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
+    garbage = tmp_path / "garbage.hdf5"
+    garbage.write_bytes(b"not an hdf5 file" * 100)
+    truncated = tmp_path / "truncated.hdf5"
+    truncated.write_bytes(datasets["hdf5"].read_bytes()[: datasets["hdf5"].stat().st_size // 2])
+    for path in (garbage, truncated):
+        result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", path, cwd=tmp_path, check=False)
+        assert result.returncode == 2 and "Traceback" not in result.stderr
+        assert f"cannot read dataset file {path}" in result.stderr
+
+
+def test_d4rl_frame_antmaze_data_is_refused(datasets, tmp_path):
+    with h5py.File(datasets["hdf5"]) as file:
+        raw = {key: file[key][()] for key in file}
+    raw["observations"][:, :2] += np.array([8.0, 4.0])  # the D4RL frame puts the start cell at the origin
+    np.savez(tmp_path / "d4rl_frame.npz", **raw)
+    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", tmp_path / "d4rl_frame.npz",
+                        cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "another maze or frame" in result.stderr and "D4RL" in result.stderr

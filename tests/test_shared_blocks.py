@@ -1,0 +1,78 @@
+"""Every `# [shared:<name>] begin/end` block must be byte-identical in every script that has it (STYLE.md §4.9).
+
+To change shared code, edit it in one script, then copy it to the others: `python tests/test_shared_blocks.py --write`
+copies each block from the first file listed for it in REQUIRED.
+"""
+
+import difflib
+import re
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
+ALL = ["explore_baseline.py"]
+# block -> the scripts that must carry it; the first one is the canonical copy
+REQUIRED = {
+    "args-common": ALL,
+    "tasks": ALL,
+    "load-dataset": ALL,
+    "replay-buffer": ALL,
+    "networks": ALL,
+    "rnd": ["explore_baseline.py"],
+    "reward-model": ALL,
+    "rlpd-agent": ALL,
+    "evaluate": ALL,
+    "checkpoint": ALL,
+    "seeding": ALL,
+    "tracking": ALL,
+}
+
+
+def blocks(path):
+    text = path.read_text()
+    found = {}
+    for match in BLOCK.finditer(text):
+        assert match["name"] not in found, f"{path.name} has two [shared:{match['name']}] blocks"
+        found[match["name"]] = match["body"]
+    begins = re.findall(r"# \[shared:([\w-]+)\] begin", text)
+    assert sorted(begins) == sorted(found), f"{path.name}: unmatched begin/end markers {sorted(set(begins) ^ set(found))}"
+    return found
+
+
+def test_blocks_present_and_identical():
+    parsed = {name: blocks(REPO / name) for name in ALL}
+    for block, files in REQUIRED.items():
+        for name in files:
+            assert block in parsed[name], f"{name} lacks the [shared:{block}] block"
+        canonical = parsed[files[0]][block]
+        for name in files[1:]:
+            if parsed[name][block] != canonical:
+                diff = "".join(difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True),
+                                                    files[0], name))
+                raise AssertionError(f"[shared:{block}] differs between {files[0]} and {name}:\n{diff}")
+    for name, found in parsed.items():  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
+        for block in found:
+            assert block in REQUIRED, f"{name} has [shared:{block}], which REQUIRED does not list"
+
+
+def test_marker_regex_catches_a_difference(tmp_path):
+    a = "x = 1\n# [shared:demo] begin\ndef f():\n    return 1\n# [shared:demo] end\n"
+    (tmp_path / "a.py").write_text(a)
+    (tmp_path / "b.py").write_text(a.replace("return 1", "return 2"))
+    assert blocks(tmp_path / "a.py")["demo"] != blocks(tmp_path / "b.py")["demo"]
+
+
+def write():
+    for block, files in REQUIRED.items():
+        canonical = blocks(REPO / files[0])[block]
+        for name in files[1:]:
+            path = REPO / name
+            text = path.read_text()
+            pattern = re.compile(rf"(^[ \t]*# \[shared:{re.escape(block)}\] begin\n).*?(^[ \t]*# \[shared:{re.escape(block)}\] end$)", re.M | re.S)
+            path.write_text(pattern.sub(lambda m: m[1] + canonical + m[2], text, count=1))
+            print(f"[shared:{block}] {files[0]} -> {name}")
+
+
+if __name__ == "__main__" and "--write" in sys.argv:
+    write()

@@ -1,0 +1,89 @@
+"""Learning curves and a summary table from the TensorBoard logs of several runs, grouped by a label.
+
+    python tools/plot_runs.py --groups "ExPLORe=runs/*explore_sanity*" "Online=runs/*online_sanity*" \
+        --out docs/benchmarks/explore_sanity --title "pointmaze-umaze-v2"
+
+Writes <out>.png (eval success rate vs env steps: mean over seeds and every seed faintly), <out>.csv (every logged
+eval point of every run) and <out>.md (per-run final and best success, first eval step with success >= threshold,
+first goal env step).
+"""
+
+import csv
+import glob
+import os
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+import tyro
+
+
+@dataclass
+class Args:
+    groups: List[str] = field(default_factory=list)
+    """label=glob pairs, one per method (each glob matches the run folders of one method, one per seed)"""
+    out: str = "docs/benchmarks/runs"
+    """output path without extension"""
+    tag: str = "eval/success_rate"
+    """the scalar to plot"""
+    threshold: float = 0.8
+    """the success level whose first crossing the table reports"""
+    title: str = ""
+    """the plot title"""
+
+
+def read_scalars(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    accumulator.Reload()
+    return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+
+
+if __name__ == "__main__":
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    args = tyro.cli(Args)
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    rows, table = [], ["| method | run | final | best | first eval >= %.1f | first goal env step |" % args.threshold, "|-|-|-|-|-|-|"]
+    for index, group in enumerate(args.groups):
+        label, pattern = group.split("=", 1)
+        runs = sorted(glob.glob(pattern))
+        if not runs:
+            raise SystemExit(f"error: no run matches {pattern!r}")
+        color = f"C{index}"
+        curves = []
+        for run in runs:
+            scalars = read_scalars(run)
+            steps, values = map(np.array, zip(*scalars[args.tag]))
+            curves.append((steps, values))
+            axis.plot(steps, values, color=color, alpha=0.25, linewidth=1)
+            crossing = steps[values >= args.threshold]
+            first_goal = scalars.get("charts/first_goal_env_step", [(None, None)])[0][1]
+            table.append(f"| {label} | {os.path.basename(run)} | {values[-1]:.2f} | {values.max():.2f} | "
+                         f"{int(crossing[0]) if len(crossing) else 'never'} | {int(first_goal) if first_goal else 'never'} |")
+            rows += [{"method": label, "run": os.path.basename(run), "step": int(s), args.tag: float(v)} for s, v in zip(steps, values)]
+        common = min(len(steps) for steps, _ in curves)
+        mean = np.mean([values[:common] for _, values in curves], axis=0)
+        axis.plot(curves[0][0][:common], mean, color=color, linewidth=2, label=f"{label} (mean of {len(runs)})")
+    axis.set_xlabel("env steps")
+    axis.set_ylabel(args.tag)
+    axis.set_ylim(-0.05, 1.05)
+    axis.set_title(args.title)
+    legend = axis.legend(loc="upper left")
+    for text, line in zip(legend.get_texts(), legend.get_lines()):
+        text.set_color(line.get_color())
+    figure.tight_layout()
+    figure.savefig(args.out + ".png", dpi=120)
+    with open(args.out + ".csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    with open(args.out + ".md", "w") as file:
+        file.write("\n".join(table) + "\n")
+    print("\n".join(table))
+    print(f"wrote {args.out}.png, .csv, .md")
