@@ -76,6 +76,8 @@ class Args:
     """total environment steps of online training"""
     learning_starts: int = 5_000
     """env steps of uniform random actions before the first update"""
+    buffer_size: Optional[int] = None
+    """capacity of the online replay buffer (default: total_timesteps, so nothing is evicted)"""
     batch_size: int = 256
     """the critic minibatch size"""
     utd_ratio: int = 20
@@ -773,7 +775,7 @@ if __name__ == "__main__":
                               rewards=rewards, masks=1.0 - dataset.terminals, next_observations=dataset.next_observations)
         dataset_min_reward = float(rewards.min())  # the pessimistic `min` label: -1 in the mazes
         del dataset
-    online_buffer = ReplayBuffer(obs_dim, action_dim, args.total_timesteps, device)
+    online_buffer = ReplayBuffer(obs_dim, action_dim, args.buffer_size or args.total_timesteps, device)
 
     agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
@@ -787,7 +789,7 @@ if __name__ == "__main__":
     free_cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
     visited_cells = set()
 
-    episode_index, first_goal_step, last_eval_success, online, losses, sps = 0, None, float("nan"), None, {}, 0.0
+    episode_index, first_goal_step, last_eval_success, online, losses = 0, None, float("nan"), None, {}
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -813,7 +815,7 @@ if __name__ == "__main__":
         return agent.actor.deterministic(torch.as_tensor(obs, device=device)[None])[0].cpu().numpy()
 
     # ALGO LOGIC: online phase
-    start_time, needs_reset = time.time(), True
+    start_time, last_print, needs_reset = time.time(), time.time(), True
     next_checkpoint = (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
     for global_step in range(start_step, args.total_timesteps + 1):
         if global_step % args.eval_frequency == 0 or global_step == args.total_timesteps:
@@ -885,10 +887,11 @@ if __name__ == "__main__":
         if log_now:
             sps = (global_step + 1 - start_step) / (time.time() - start_time)
             writer.add_scalar("charts/SPS", sps, global_step)
-        if (global_step + 1) % 1000 == 0:
-            eta = (args.total_timesteps - global_step - 1) / max(sps, 1e-9)
-            print(f"step {global_step + 1}/{args.total_timesteps}  SPS {sps:.1f}  ETA {eta / 3600:.1f} h  "
-                  f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}")
+        if (global_step + 1) % 1000 == 0:  # the ETA uses the speed of the last 1000 steps (warm-up steps are faster)
+            recent_sps, last_print = 1000 / (time.time() - last_print), time.time()
+            eta = (args.total_timesteps - global_step - 1) / recent_sps
+            print(f"step {global_step + 1}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
+                  f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}", flush=True)
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

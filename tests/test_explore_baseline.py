@@ -252,3 +252,29 @@ def test_reward_model_learns_rewards_and_masks():
     for _ in range(30):
         last = explore.update_reward_model(reward_model, optimizer, online, 20)
     assert last[0] < 0.5 * first[0] and last[1] < 0.7 * first[1]
+
+
+def test_batched_update_gives_the_loop_of_modules_losses():
+    # the same update call on the same inputs and RNG stream, with the naive critics of benchmark/update_speed.py
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("update_speed", REPO / "benchmark" / "update_speed.py")
+    update_speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(update_speed)
+    torch.manual_seed(0)
+    agent = explore.RLPDAgent(5, 3, 16, Settings.num_qs, 0.05)
+    loop, loop_optimizers = update_speed.loop_agent_from(agent, fused=True)
+    optimizers = agent.make_optimizers(Settings)
+    for call in range(2):
+        batch = fake_batch(Settings.utd_ratio * Settings.batch_size)
+        torch.manual_seed(call)
+        batched_losses = explore.rlpd_update(agent, optimizers, batch, Settings)
+        torch.manual_seed(call)
+        loop_losses = explore.rlpd_update(loop, loop_optimizers, batch, Settings)
+        for name, value in batched_losses.items():
+            assert value.item() == pytest.approx(loop_losses[name].item(), rel=1e-4, abs=1e-6), name
+    batch = fake_batch(8)
+    torch.testing.assert_close(agent.critic(batch.observations, batch.actions), loop.critic(batch.observations, batch.actions),
+                               rtol=1e-4, atol=1e-5)
