@@ -40,7 +40,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if True, sets `torch.backends.cudnn.deterministic=True` (bit-reproducible CUDA convolutions; CPU runs are reproducible anyway)"""
+    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible either way)"""
     cuda: bool = True
     """use CUDA when available (falls back to CPU)"""
     track: bool = False
@@ -64,7 +64,7 @@ class Args:
     eval_episodes: int = 10
     """number of deterministic evaluation episodes per evaluation"""
     checkpoint_frequency: int = 0
-    """save a resumable checkpoint to `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: bool = False
@@ -107,7 +107,7 @@ class Args:
     backup_entropy: bool = False
     """subtract the entropy term in the TD target (off in every SUPE/ExPLORe run)"""
     offline_relabel_type: Optional[Literal["min", "pred", "gt"]] = None
-    """offline reward label: `min` dataset minimum, `pred` reward model, `gt` dataset rewards (default: min mazes, pred kitchen)"""
+    """offline reward label: `min` dataset minimum, `pred` reward model, `gt` dataset (default: min mazes, pred kitchen)"""
     rnd_coef: float = 2.0
     """RND bonus coefficient (ExPLORe: 2, a quarter of the skill methods' 8)"""
     rnd_offline: bool = True
@@ -148,8 +148,11 @@ def _build_tasks():
     }
     antmaze = {"umaze": "AntMaze_UMaze-v5", "medium": "AntMaze_Medium-v5", "large": "AntMaze_Large-v5"}
     pointmaze_steps = {"umaze": 300, "medium": 600, "large": 800}
-    for maze, datasets in [("umaze", ["umaze", "umaze-diverse"]), ("medium", ["medium-play", "medium-diverse"]),
-                           ("large", ["large-play", "large-diverse"])]:
+    for maze, datasets in [
+        ("umaze", ["umaze", "umaze-diverse"]),
+        ("medium", ["medium-play", "medium-diverse"]),
+        ("large", ["large-play", "large-diverse"]),
+    ]:
         layout, goal_cells = goals[maze]
         for suffix, cell in goal_cells.items():
             maze_map = _with_start_and_goal(layout, cell)
@@ -157,15 +160,22 @@ def _build_tasks():
             for name in datasets:
                 task_id = f"antmaze-{name}-v2{suffix}"
                 tasks[task_id] = Task(task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map)
-            task_id, pointmaze = f"pointmaze-{maze}-v2{suffix}", f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
-            tasks[task_id] = Task(task_id, "pointmaze", pointmaze, pointmaze_steps[maze], f"D4RL/pointmaze/{maze}-v2", maze_map)
+            task_id, pointmaze = (
+                f"pointmaze-{maze}-v2{suffix}",
+                f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3",
+            )
+            tasks[task_id] = Task(
+                task_id, "pointmaze", pointmaze, pointmaze_steps[maze], f"D4RL/pointmaze/{maze}-v2", maze_map
+            )
     # a 3x5 corridor for tests and smoke runs (no default dataset)
     corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
     tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
     tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
-    kitchen = {"complete": ("microwave", "kettle", "light switch", "slide cabinet"),
-               "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
-               "mixed": ("microwave", "kettle", "bottom burner", "light switch")}
+    kitchen = {
+        "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
+        "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
+        "mixed": ("microwave", "kettle", "bottom burner", "light switch"),
+    }
     for name, subtasks in kitchen.items():
         task_id = f"kitchen-{name}-v0"
         tasks[task_id] = Task(task_id, "kitchen", "FrankaKitchen-v1", 280, f"D4RL/kitchen/{name}-v2", None, subtasks)
@@ -214,14 +224,28 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
     if task.domain == "kitchen":
         # the training env pays the number of completed subtasks at every step and never ends early (SUPE's patch);
         # the eval env pays each subtask once and terminates when all are done
-        env = gym.make(task.gym_id, tasks_to_complete=list(task.kitchen_tasks), max_episode_steps=task.max_episode_steps,
-                       remove_task_when_completed=eval_env, terminate_on_tasks_completed=eval_env, render_mode=render_mode)
+        env = gym.make(
+            task.gym_id,
+            tasks_to_complete=list(task.kitchen_tasks),
+            max_episode_steps=task.max_episode_steps,
+            remove_task_when_completed=eval_env,
+            terminate_on_tasks_completed=eval_env,
+            render_mode=render_mode,
+        )
     else:
         extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}  # 27-dim ant state
-        env = gym.make(task.gym_id, maze_map=[list(row) for row in task.maze_map], continuing_task=False,
-                       max_episode_steps=task.max_episode_steps, render_mode=render_mode, **extra)
+        env = gym.make(
+            task.gym_id,
+            maze_map=[list(row) for row in task.maze_map],
+            continuing_task=False,
+            max_episode_steps=task.max_episode_steps,
+            render_mode=render_mode,
+            **extra,
+        )
     if video_folder:  # the first episode of every evaluation round
-        env = gym.wrappers.RecordVideo(env, video_folder, lambda episode: episode % episodes_per_video == 0, disable_logger=True)
+        env = gym.wrappers.RecordVideo(
+            env, video_folder, lambda episode: episode % episodes_per_video == 0, disable_logger=True
+        )
     flat_dim = flatten_observation(task.domain, env.observation_space.sample()).shape[-1]
     flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim,), np.float32)
     env = gym.wrappers.TransformObservation(env, lambda obs: flatten_observation(task.domain, obs), flat_space)
@@ -249,6 +273,8 @@ def maze_cell_of(task, xy):
     row = np.floor((rows * scale / 2 - xy[:, 1]) / scale).astype(int)
     col = np.floor((xy[:, 0] + cols * scale / 2) / scale).astype(int)
     return row, col
+
+
 # [shared:tasks] end
 
 
@@ -266,7 +292,9 @@ def _minari_dataset(dataset_id, dataset_path):
     import minari
 
     if dataset_path is not None:
-        data_dir = dataset_path if os.path.exists(os.path.join(dataset_path, "metadata.json")) else os.path.join(dataset_path, "data")
+        data_dir = (
+            dataset_path if os.path.exists(os.path.join(dataset_path, "metadata.json")) else os.path.join(dataset_path, "data")
+        )
         if not os.path.exists(os.path.join(data_dir, "metadata.json")):
             fail(f"--dataset-path {dataset_path} is neither a Minari dataset directory nor an .hdf5/.npz file")
         try:
@@ -274,8 +302,10 @@ def _minari_dataset(dataset_id, dataset_path):
         except Exception as error:
             fail(f"cannot read the Minari dataset at {dataset_path}: {error}")
     root = os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
-    how_to = (f"download it on a machine with internet (`pip install 'minari[hf]'` then `minari download {dataset_id}`), "
-              f"copy it under {root} (or set MINARI_DATASETS_PATH), or pass --dataset-path")
+    how_to = (
+        f"download it on a machine with internet (`pip install 'minari[hf]'` then `minari download {dataset_id}`), "
+        f"copy it under {root} (or set MINARI_DATASETS_PATH), or pass --dataset-path"
+    )
     try:
         return minari.load_dataset(dataset_id)
     except FileNotFoundError:
@@ -306,7 +336,9 @@ def _flatten_minari(domain, dataset):
             fail(f"episode {episode.id} of {dataset.spec.dataset_id} has {len(obs)} observations for {steps} steps")
         ends = np.zeros(steps, dtype=bool)
         ends[-1] = True
-        for key, value in zip(Dataset._fields, (obs[:-1], episode.actions, episode.rewards, episode.terminations, obs[1:], ends)):
+        for key, value in zip(
+            Dataset._fields, (obs[:-1], episode.actions, episode.rewards, episode.terminations, obs[1:], ends)
+        ):
             parts[key].append(np.asarray(value))
     return {key: np.concatenate(value) for key, value in parts.items()}
 
@@ -332,15 +364,21 @@ def _read_d4rl_file(domain, path):
     timeouts = raw.get("timeouts", np.zeros(len(obs), dtype=bool)).astype(bool)
     if "next_observations" in raw:
         next_obs, keep = raw["next_observations"].astype(np.float32)[:, : obs.shape[1]], np.ones(len(obs), dtype=bool)
-    else:  # d4rl.qlearning_dataset: pair o_t with o_t+1 and drop the transitions at timeouts, whose o_t+1 is the next episode's
+    else:  # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
         next_obs, keep = np.concatenate([obs[1:], obs[-1:]]), ~timeouts
         keep[-1] = False
     obs, next_obs = obs[keep], next_obs[keep]
     # SUPE's D4RLDataset: an episode ends wherever next_observations[i] != observations[i + 1]
     ends = np.ones(len(obs), dtype=bool)
     ends[:-1] = np.linalg.norm(obs[1:] - next_obs[:-1], axis=-1) > 1e-6
-    return dict(observations=obs, actions=raw["actions"][keep], rewards=raw["rewards"][keep],
-                terminals=raw["terminals"][keep], next_observations=next_obs, episode_ends=ends)
+    return dict(
+        observations=obs,
+        actions=raw["actions"][keep],
+        rewards=raw["rewards"][keep],
+        terminals=raw["terminals"][keep],
+        next_observations=next_obs,
+        episode_ends=ends,
+    )
 
 
 def load_dataset(task, env, dataset_id=None, dataset_path=None):
@@ -354,12 +392,18 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None):
         if dataset_id is None and dataset_path is None:
             fail(f"--env {task.name} has no default dataset; pass --dataset-id or --dataset-path")
         data, source = _flatten_minari(task.domain, _minari_dataset(dataset_id, dataset_path)), dataset_path or dataset_id
-    data = Dataset(**{key: np.asarray(data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool)
-                      for key in Dataset._fields})
+    data = Dataset(
+        **{
+            key: np.asarray(data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool)
+            for key in Dataset._fields
+        }
+    )
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if data.observations.shape[1] != obs_dim or data.actions.shape[1] != action_dim:
-        fail(f"dataset {source} has observation size {data.observations.shape[1]} and action size {data.actions.shape[1]}, "
-             f"but {task.name} has {obs_dim} and {action_dim}")
+        fail(
+            f"dataset {source} has observation size {data.observations.shape[1]} and action size {data.actions.shape[1]}, "
+            f"but {task.name} has {obs_dim} and {action_dim}"
+        )
     if not all(np.isfinite(array).all() for array in (data.observations, data.actions, data.rewards, data.next_observations)):
         fail(f"dataset {source} contains NaN or inf values")
     if task.maze_map is not None:  # D4RL antmaze files use another maze frame and ant (shared/DATA.md §1.4): refuse them
@@ -368,11 +412,14 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None):
         free = np.zeros(len(row), dtype=bool)
         free[inside] = np.array(task.maze_map, dtype=object)[row[inside], col[inside]] != 1
         if free.mean() < 0.95:
-            fail(f"only {free.mean():.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze: "
-                 "the data belongs to another maze or frame (original D4RL antmaze .hdf5 files use the D4RL frame and ant, "
-                 "not gymnasium-robotics'; use the Minari D4RL/antmaze datasets)")
+            fail(
+                f"only {free.mean():.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze: "
+                "the data belongs to another maze or frame (original D4RL antmaze .hdf5 files use the D4RL frame and ant, "
+                "not gymnasium-robotics'; use the Minari D4RL/antmaze datasets)"
+            )
     print(f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}")
     return data
+
 
 # [shared:load-dataset] end
 
@@ -408,8 +455,12 @@ class ReplayBuffer:
 
     def sample(self, count):
         index = torch.randint(0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device)
-        return Batch(*(self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
-                       for key in Batch._fields))
+        return Batch(
+            *(
+                self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
+                for key in Batch._fields
+            )
+        )
 
     def state_dict(self):
         filled = min(self.size, self.capacity)
@@ -419,6 +470,8 @@ class ReplayBuffer:
         self.size = state["size"]
         for key, value in self.storage.items():
             value[: len(state[key])] = state[key]
+
+
 # [shared:replay-buffer] end
 
 
@@ -474,8 +527,12 @@ class EnsembleMLP(nn.Module):
         super().__init__()
         dims = [in_dim] + [hidden_dim] * num_layers
         self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.norm_scales = nn.ParameterList(nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm))
-        self.norm_biases = nn.ParameterList(nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm))
+        self.norm_scales = nn.ParameterList(
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.norm_biases = nn.ParameterList(
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
         self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
 
     def forward(self, x, members=None):
@@ -527,6 +584,8 @@ class Actor(nn.Module):
 
     def deterministic(self, obs):
         return torch.tanh(self(obs)[0])
+
+
 # [shared:networks] end
 
 
@@ -547,6 +606,8 @@ class RND(nn.Module):
     @torch.no_grad()
     def bonus(self, obs, actions):
         return self.coef * self.error(obs, actions)
+
+
 # [shared:rnd] end
 
 
@@ -579,6 +640,8 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
+
+
 # [shared:reward-model] end
 
 
@@ -597,9 +660,11 @@ class RLPDAgent(nn.Module):
 
     def make_optimizers(self, args):
         # fused Adam: one kernel for all parameters (1.28x -> 1.07x of the JAX update time on CPU, shared/PERF.md)
-        return {"actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
-                "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
-                "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr)}
+        return {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
+            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
+        }
 
 
 def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
@@ -632,8 +697,17 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     for i in range(args.utd_ratio):
         minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
         members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
-        qf_loss, q_values = critic_loss(critic, critic_target, minibatch, next_actions[i * size : (i + 1) * size],
-                                        next_log_probs[i * size : (i + 1) * size], members, alpha, args.gamma, args.backup_entropy)
+        qf_loss, q_values = critic_loss(
+            critic,
+            critic_target,
+            minibatch,
+            next_actions[i * size : (i + 1) * size],
+            next_log_probs[i * size : (i + 1) * size],
+            members,
+            alpha,
+            args.gamma,
+            args.backup_entropy,
+        )
         optimizers["critic"].zero_grad(set_to_none=True)
         qf_loss.backward()
         optimizers["critic"].step()
@@ -647,8 +721,14 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     optimizers["alpha"].zero_grad(set_to_none=True)
     alpha_loss.backward()
     optimizers["alpha"].step()
-    return {"qf_loss": qf_loss.detach(), "q_values": q_values.detach(), "actor_loss": policy_loss.detach(),
-            "alpha_loss": alpha_loss.detach(), "entropy": entropy.detach(), "alpha": alpha}
+    return {
+        "qf_loss": qf_loss.detach(),
+        "q_values": q_values.detach(),
+        "actor_loss": policy_loss.detach(),
+        "alpha_loss": alpha_loss.detach(),
+        "entropy": entropy.detach(),
+        "alpha": alpha,
+    }
 
 
 def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
@@ -668,13 +748,21 @@ def interleave(offline, online, num_minibatches):
     """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
     if offline is None:
         return online
-    return Batch(*(torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1)
-                   .reshape(-1, *a.shape[1:]) for a, b in zip(offline, online)))
+    return Batch(
+        *(
+            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
+                -1, *a.shape[1:]
+            )
+            for a, b in zip(offline, online)
+        )
+    )
 
 
 def compile_loss_fns(enabled):
     """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
     return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
 # [shared:rlpd-agent] end
 
 
@@ -693,12 +781,24 @@ def evaluate(task, env, policy, num_episodes, seed):
             done = terminated or truncated
         returns.append(episode_return), lengths.append(length), successes.append(float(success))
     return np.array(returns), np.array(lengths), np.array(successes)
+
+
 # [shared:evaluate] end
 
 
 # [shared:checkpoint] begin
-RESUME_MAY_DIFFER = {"resume", "total_timesteps", "checkpoint_frequency", "track", "wandb_project_name", "wandb_entity",
-                     "capture_video", "save_model", "compile", "cuda"}
+RESUME_MAY_DIFFER = {
+    "resume",
+    "total_timesteps",
+    "checkpoint_frequency",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+    "capture_video",
+    "save_model",
+    "compile",
+    "cuda",
+}
 
 
 def save_checkpoint(path, state):
@@ -716,14 +816,20 @@ def load_checkpoint(path, args):
         fail(f"cannot read checkpoint {path}: {error}")
     for field, value in vars(args).items():
         if field not in RESUME_MAY_DIFFER and saved.get(field) != value:
-            fail(f"checkpoint {path} was made with {field}={saved.get(field)!r}, this run has {field}={value!r}; "
-                 "resume with the original run's flags")
+            fail(
+                f"checkpoint {path} was made with {field}={saved.get(field)!r}, this run has {field}={value!r}; "
+                "resume with the original run's flags"
+            )
     return checkpoint
+
+
 # [shared:checkpoint] end
 
 
 def library_versions():
-    return {name: importlib.metadata.version(name) for name in ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")}
+    return {
+        name: importlib.metadata.version(name) for name in ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+    }
 
 
 if __name__ == "__main__":
@@ -748,20 +854,33 @@ if __name__ == "__main__":
         args.target_entropy = -action_dim / 2
     checkpoint = load_checkpoint(args.resume, args) if args.resume else None
     run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    eval_env = make_env(task, eval_env=True, video_folder=f"videos/{run_name}" if args.capture_video else None,
-                        episodes_per_video=args.eval_episodes)
+    eval_env = make_env(
+        task,
+        eval_env=True,
+        video_folder=f"videos/{run_name}" if args.capture_video else None,
+        episodes_per_video=args.eval_episodes,
+    )
 
     # TRY NOT TO MODIFY: tracking
     # [shared:tracking] begin
     if args.track:
         import wandb
 
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True, config=vars(args),
-                   name=run_name, save_code=True, resume="allow")
+        wandb.init(
+            project=args.wandb_project_name,
+            entity=args.wandb_entity,
+            sync_tensorboard=True,
+            config=vars(args),
+            name=run_name,
+            save_code=True,
+            resume="allow",
+        )
     start_step = checkpoint["global_step"] if checkpoint else 0
     writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
     settings = {**vars(args), **{f"version/{name}": version for name, version in library_versions().items()}}
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items()))
+    writer.add_text(
+        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
+    )
     print(f"device: {device}, run: runs/{run_name}")
     # [shared:tracking] end
 
@@ -771,8 +890,13 @@ if __name__ == "__main__":
         dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
         rewards = training_reward(task, dataset.rewards)
         offline_buffer = ReplayBuffer(obs_dim, action_dim, len(rewards), device)
-        offline_buffer.extend(observations=dataset.observations, actions=np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5),
-                              rewards=rewards, masks=1.0 - dataset.terminals, next_observations=dataset.next_observations)
+        offline_buffer.extend(
+            observations=dataset.observations,
+            actions=np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5),
+            rewards=rewards,
+            masks=1.0 - dataset.terminals,
+            next_observations=dataset.next_observations,
+        )
         dataset_min_reward = float(rewards.min())  # the pessimistic `min` label: -1 in the mazes
         del dataset
     online_buffer = ReplayBuffer(obs_dim, action_dim, args.buffer_size or args.total_timesteps, device)
@@ -780,13 +904,18 @@ if __name__ == "__main__":
     agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, action_dim, args.hidden_dim).to(device)
-    optimizers = {**agent.make_optimizers(args), "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
-                  "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True)}
+    optimizers = {
+        **agent.make_optimizers(args),
+        "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
+        "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
+    }
     loss_fns = compile_loss_fns(args.compile)
     reward_model_used = offline_buffer is not None and args.offline_relabel_type != "gt"  # else the reference trains it unused
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
-    free_cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+    free_cells = (
+        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+    )
     visited_cells = set()
 
     episode_index, first_goal_step, last_eval_success, online, losses = 0, None, float("nan"), None, {}
@@ -804,22 +933,36 @@ if __name__ == "__main__":
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
-        return {"args": vars(args), "run_name": run_name, "global_step": step, "episode_index": episode_index,
-                "agent": agent.state_dict(), "rnd": rnd.state_dict(), "reward_model": reward_model.state_dict(),
-                "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
-                "online_buffer": online_buffer.state_dict(), "torch_rng": torch.get_rng_state(),
-                "numpy_rng": np.random.get_state(), "first_goal_step": first_goal_step,
-                "last_eval_success": last_eval_success, "visited_cells": sorted(visited_cells)}
+        return {
+            "args": vars(args),
+            "run_name": run_name,
+            "global_step": step,
+            "episode_index": episode_index,
+            "agent": agent.state_dict(),
+            "rnd": rnd.state_dict(),
+            "reward_model": reward_model.state_dict(),
+            "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
+            "online_buffer": online_buffer.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "numpy_rng": np.random.get_state(),
+            "first_goal_step": first_goal_step,
+            "last_eval_success": last_eval_success,
+            "visited_cells": sorted(visited_cells),
+        }
 
     def policy(obs, step_in_episode):
         return agent.actor.deterministic(torch.as_tensor(obs, device=device)[None])[0].cpu().numpy()
 
     # ALGO LOGIC: online phase
     start_time, last_print, needs_reset = time.time(), time.time(), True
-    next_checkpoint = (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+    next_checkpoint = (
+        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+    )
     for global_step in range(start_step, args.total_timesteps + 1):
         if global_step % args.eval_frequency == 0 or global_step == args.total_timesteps:
-            returns, lengths, successes = evaluate(task, eval_env, policy, args.eval_episodes, args.seed + 100_000 + global_step)
+            returns, lengths, successes = evaluate(
+                task, eval_env, policy, args.eval_episodes, args.seed + 100_000 + global_step
+            )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
             writer.add_scalar("eval/episodic_length", lengths.mean(), global_step)
@@ -862,14 +1005,23 @@ if __name__ == "__main__":
             online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
             offline = None
             if offline_buffer is not None:  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
-                offline = label_offline_batch(offline_buffer.sample(args.utd_ratio * offline_per_minibatch), args.offline_relabel_type,
-                                              dataset_min_reward, reward_model, rnd, args.rnd_offline)
-            online_rewards = online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+                offline = label_offline_batch(
+                    offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
+                    args.offline_relabel_type,
+                    dataset_min_reward,
+                    reward_model,
+                    rnd,
+                    args.rnd_offline,
+                )
+            online_rewards = (
+                online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+            )
             batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
             losses = rlpd_update(agent, optimizers, batch, args, loss_fns)
         if global_step >= args.rm_learning_starts and online is not None and reward_model_used:
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
-                reward_model, optimizers["reward_model"], online, args.utd_ratio)
+                reward_model, optimizers["reward_model"], online, args.utd_ratio
+            )
         if global_step >= args.rnd_learning_starts:  # RND trains on the single newest transition
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
@@ -882,7 +1034,10 @@ if __name__ == "__main__":
                 value = value.item()
                 if not np.isfinite(value):
                     save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step + 1))
-                    fail(f"losses/{name} is {value} at env step {global_step + 1}; state saved to runs/{run_name}/checkpoint_nonfinite.pt")
+                    fail(
+                        f"losses/{name} is {value} at env step {global_step + 1}; "
+                        f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
+                    )
                 writer.add_scalar(f"losses/{name}", value, global_step)
         if log_now:
             sps = (global_step + 1 - start_step) / (time.time() - start_time)
@@ -890,13 +1045,23 @@ if __name__ == "__main__":
         if (global_step + 1) % 1000 == 0:  # the ETA uses the speed of the last 1000 steps (warm-up steps are faster)
             recent_sps, last_print = 1000 / (time.time() - last_print), time.time()
             eta = (args.total_timesteps - global_step - 1) / recent_sps
-            print(f"step {global_step + 1}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
-                  f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}", flush=True)
+            print(
+                f"step {global_step + 1}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
+                f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
+                flush=True,
+            )
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
-        torch.save({"args": vars(args), "agent": agent.state_dict(), "rnd": rnd.state_dict(), "reward_model": reward_model.state_dict()},
-                   model_path)
+        torch.save(
+            {
+                "args": vars(args),
+                "agent": agent.state_dict(),
+                "rnd": rnd.state_dict(),
+                "reward_model": reward_model.state_dict(),
+            },
+            model_path,
+        )
         print(f"model saved to {model_path}")
     print(f"done: final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}")
     env.close()

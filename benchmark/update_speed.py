@@ -92,15 +92,22 @@ def loop_agent_from(agent, fused=False):
     loop = copy.deepcopy(agent)
     loop.critic, loop.critic_target = LoopCritic(agent.critic), LoopCritic(agent.critic_target)
     loop.critic_target.requires_grad_(False)
-    optimizers = {"actor": torch.optim.Adam(loop.actor.parameters(), lr=3e-4, fused=fused),
-                  "critic": torch.optim.Adam(loop.critic.parameters(), lr=3e-4, fused=fused),
-                  "alpha": torch.optim.Adam([loop.log_alpha], lr=3e-4)}
+    optimizers = {
+        "actor": torch.optim.Adam(loop.actor.parameters(), lr=3e-4, fused=fused),
+        "critic": torch.optim.Adam(loop.critic.parameters(), lr=3e-4, fused=fused),
+        "alpha": torch.optim.Adam([loop.log_alpha], lr=3e-4),
+    }
     return loop, optimizers
 
 
 def random_batch(rows, obs_dim, action_dim):
-    return explore.Batch(torch.randn(rows, obs_dim), torch.rand(rows, action_dim) * 2 - 1, -torch.ones(rows),
-                         torch.ones(rows), torch.randn(rows, obs_dim))
+    return explore.Batch(
+        torch.randn(rows, obs_dim),
+        torch.rand(rows, action_dim) * 2 - 1,
+        -torch.ones(rows),
+        torch.ones(rows),
+        torch.randn(rows, obs_dim),
+    )
 
 
 if __name__ == "__main__":
@@ -145,7 +152,7 @@ if __name__ == "__main__":
     times = {name: [] for name in timed}
     names = list(timed)
     for round_index in range(args.rounds):
-        order = names[round_index % len(names):] + names[: round_index % len(names)]
+        order = names[round_index % len(names) :] + names[: round_index % len(names)]
         for name in order:
             block = []
             for call in range(args.calls):
@@ -154,22 +161,45 @@ if __name__ == "__main__":
                 block.append(time.perf_counter() - t0)
             if round_index > 0:
                 times[name].append(statistics.median(block))
-        print(f"round {round_index + 1}/{args.rounds}: " + ", ".join(f"{n[:20]} {times[n][-1] * 1e3:.0f} ms" for n in names if times[n]), flush=True)
+        print(
+            f"round {round_index + 1}/{args.rounds}: "
+            + ", ".join(f"{n[:20]} {times[n][-1] * 1e3:.0f} ms" for n in names if times[n]),
+            flush=True,
+        )
 
     loop_name, batched_name = names[1], names[0]
-    result = {"config": vars(args), "threads": torch.get_num_threads(), "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
-              "command": "python benchmark/update_speed.py", "median_ms": {}, "speedup_vs_loop": {}}
-    lines = [f"# Update-call speed ({args.utd_ratio} critic minibatches of {args.batch_size}, {args.num_qs} critics of "
-             f"3x{args.hidden_dim}, obs {args.obs_dim}, action {args.action_dim})", "",
-             f"Command: `python benchmark/update_speed.py` ({args.rounds - 1} timed rounds x {args.calls} calls, interleaved; "
-             f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs).", "",
-             "| variant | median ms per call | [min-max over rounds] | speed-up vs loop (median of per-round ratios) |", "|-|-|-|-|"]
+    result = {
+        "config": vars(args),
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "cpu": platform.processor() or platform.machine(),
+        "command": "python benchmark/update_speed.py",
+        "median_ms": {},
+        "speedup_vs_loop": {},
+    }
+    lines = [
+        f"# Update-call speed ({args.utd_ratio} critic minibatches of {args.batch_size}, {args.num_qs} critics of "
+        f"3x{args.hidden_dim}, obs {args.obs_dim}, action {args.action_dim})",
+        "",
+        f"Command: `python benchmark/update_speed.py` ({args.rounds - 1} timed rounds x {args.calls} calls, interleaved; "
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs).",
+        "",
+        "| variant | median ms per call | [min-max over rounds] | speed-up vs loop (median of per-round ratios) |",
+        "|-|-|-|-|",
+    ]
     for name in names:
         result["median_ms"][name] = statistics.median(times[name]) * 1e3
         ratios = [loop_time / own for loop_time, own in zip(times[loop_name], times[name])]
         result["speedup_vs_loop"][name] = statistics.median(ratios)
-        speedup = f"{statistics.median(ratios):.2f}x [{min(ratios):.2f}-{max(ratios):.2f}]" if not name.startswith(("extras", "RM")) else "-"
-        lines.append(f"| {name} | {result['median_ms'][name]:.0f} | [{min(times[name]) * 1e3:.0f}-{max(times[name]) * 1e3:.0f}] | {speedup} |")
+        speedup = (
+            f"{statistics.median(ratios):.2f}x [{min(ratios):.2f}-{max(ratios):.2f}]"
+            if not name.startswith(("extras", "RM"))
+            else "-"
+        )
+        lines.append(
+            f"| {name} | {result['median_ms'][name]:.0f} | "
+            f"[{min(times[name]) * 1e3:.0f}-{max(times[name]) * 1e3:.0f}] | {speedup} |"
+        )
     rm_share = statistics.median(rm / own for rm, own in zip(times[names[-1]], times[batched_name]))
     result["rm_update_share_of_update_call"] = rm_share
     lines += ["", f"Reward-model update / batched eager update call (median of per-round ratios): {rm_share:.1%}."]

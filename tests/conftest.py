@@ -33,8 +33,13 @@ def collect_random_episodes(task_name, num_episodes, seed):
 
     task = explore.TASKS[task_name]
     extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
-    env = gym.make(task.gym_id, maze_map=[list(row) for row in task.maze_map], continuing_task=True,
-                   max_episode_steps=task.max_episode_steps, **extra)
+    env = gym.make(
+        task.gym_id,
+        maze_map=[list(row) for row in task.maze_map],
+        continuing_task=True,
+        max_episode_steps=task.max_episode_steps,
+        **extra,
+    )
     env.action_space.seed(seed)
     episodes = []
     for index in range(num_episodes):
@@ -48,9 +53,17 @@ def collect_random_episodes(task_name, num_episodes, seed):
             terminations.append(terminated), truncations.append(truncated)
             done = terminated or truncated
         stacked = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
-        episodes.append(episode_buffer.EpisodeBuffer(
-            id=index, seed=seed + index, observations=stacked, actions=np.stack(actions), rewards=rewards,
-            terminations=terminations, truncations=truncations))
+        episodes.append(
+            episode_buffer.EpisodeBuffer(
+                id=index,
+                seed=seed + index,
+                observations=stacked,
+                actions=np.stack(actions),
+                rewards=rewards,
+                terminations=terminations,
+                truncations=truncations,
+            )
+        )
     return env, episodes
 
 
@@ -58,9 +71,17 @@ def make_minari_dataset(dataset_id, task_name, num_episodes, seed=0):
     import minari
 
     env, episodes = collect_random_episodes(task_name, num_episodes, seed)
-    return minari.create_dataset_from_buffers(dataset_id, episodes, env=env.spec, eval_env=env.spec, algorithm_name="random",
-                                              author="tests", author_email="tests@localhost", code_permalink="tests/conftest.py",
-                                              description="random actions, built by the tests")
+    return minari.create_dataset_from_buffers(
+        dataset_id,
+        episodes,
+        env=env.spec,
+        eval_env=env.spec,
+        algorithm_name="random",
+        author="tests",
+        author_email="tests@localhost",
+        code_permalink="tests/conftest.py",
+        description="random actions, built by the tests",
+    )
 
 
 @pytest.fixture(scope="session")
@@ -80,15 +101,25 @@ def datasets(tmp_path_factory):
             columns["timeouts"].append(episode.truncations)
         for key, value in columns.items():
             file.create_dataset(key, data=np.concatenate(value))
-    return {"root": root, "antmaze_id": "test/antmaze-tiny/random-v0", "pointmaze_id": "test/pointmaze-umaze/random-v0",
-            "hdf5": hdf5_path}
+    return {
+        "root": root,
+        "antmaze_id": "test/antmaze-tiny/random-v0",
+        "pointmaze_id": "test/pointmaze-umaze/random-v0",
+        "hdf5": hdf5_path,
+    }
 
 
 def run_script(script, *args, cwd, check=True, timeout=600):
     """Run a script in a subprocess (cwd keeps runs/ out of the repo); print its output on failure."""
     Path(cwd).mkdir(parents=True, exist_ok=True)
-    result = subprocess.run([sys.executable, str(REPO / script), *map(str, args)], cwd=cwd, capture_output=True,
-                            text=True, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"})
+    result = subprocess.run(
+        [sys.executable, str(REPO / script), *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"},
+    )
     if check and result.returncode != 0:
         print(result.stdout[-5000:], result.stderr[-5000:])
         raise AssertionError(f"{script} exited with {result.returncode}")

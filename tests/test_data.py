@@ -2,7 +2,6 @@
 
 import time
 
-import gymnasium as gym
 import h5py
 import numpy as np
 import pytest
@@ -16,20 +15,37 @@ def test_task_table_has_every_documented_name():
     for maze in ("medium-play", "medium-diverse", "large-play", "large-diverse"):
         for suffix in ("-2", "-3", "-4"):
             assert f"antmaze-{maze}-v2{suffix}" in explore.TASKS
-    for name in ("kitchen-complete-v0", "kitchen-partial-v0", "kitchen-mixed-v0", "pointmaze-umaze-v2",
-                 "pointmaze-medium-v2", "pointmaze-large-v2", "pointmaze-large-v2-3"):
+    for name in (
+        "kitchen-complete-v0",
+        "kitchen-partial-v0",
+        "kitchen-mixed-v0",
+        "pointmaze-umaze-v2",
+        "pointmaze-medium-v2",
+        "pointmaze-large-v2",
+        "pointmaze-large-v2-3",
+    ):
         assert name in explore.TASKS
     assert explore.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
     assert explore.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"  # goal-agnostic data
     assert explore.TASKS["kitchen-mixed-v0"].kitchen_tasks == ("microwave", "kettle", "bottom burner", "light switch")
 
 
-@pytest.mark.parametrize("name, goal_cell", [
-    ("antmaze-large-diverse-v2", (7, 9)), ("antmaze-large-diverse-v2-2", (7, 2)), ("antmaze-large-play-v2-3", (1, 10)),
-    ("antmaze-large-diverse-v2-4", (7, 6)), ("antmaze-medium-diverse-v2", (6, 6)), ("antmaze-medium-play-v2-2", (1, 5)),
-    ("antmaze-medium-diverse-v2-3", (6, 1)), ("antmaze-medium-diverse-v2-4", (6, 3)), ("antmaze-umaze-v2", (3, 1)),
-    ("pointmaze-large-v2-3", (1, 10)), ("pointmaze-medium-v2", (6, 6)),
-])
+@pytest.mark.parametrize(
+    "name, goal_cell",
+    [
+        ("antmaze-large-diverse-v2", (7, 9)),
+        ("antmaze-large-diverse-v2-2", (7, 2)),
+        ("antmaze-large-play-v2-3", (1, 10)),
+        ("antmaze-large-diverse-v2-4", (7, 6)),
+        ("antmaze-medium-diverse-v2", (6, 6)),
+        ("antmaze-medium-play-v2-2", (1, 5)),
+        ("antmaze-medium-diverse-v2-3", (6, 1)),
+        ("antmaze-medium-diverse-v2-4", (6, 3)),
+        ("antmaze-umaze-v2", (3, 1)),
+        ("pointmaze-large-v2-3", (1, 10)),
+        ("pointmaze-medium-v2", (6, 6)),
+    ],
+)
 def test_start_and_goal_cells(name, goal_cell):
     task = explore.TASKS[name]
     env = explore.make_env(task)
@@ -45,7 +61,9 @@ def test_antmaze_observation_is_d4rl_layout():
     obs, _ = env.reset(seed=3)
     assert obs.shape == (29,) and obs.dtype == np.float32  # 27-dim ant state without contact forces (P8), xy first
     np.testing.assert_allclose(obs[:2], env.unwrapped.data.qpos[:2], atol=1e-6)
-    np.testing.assert_allclose(obs[2:17], env.unwrapped.data.qpos[2:15].tolist() + env.unwrapped.data.qvel[:2].tolist(), atol=1e-5)
+    np.testing.assert_allclose(
+        obs[2:17], env.unwrapped.data.qpos[2:15].tolist() + env.unwrapped.data.qvel[:2].tolist(), atol=1e-5
+    )
 
 
 def test_cell_helper_matches_gymnasium_robotics():
@@ -62,8 +80,12 @@ def test_cell_helper_matches_gymnasium_robotics():
 
 def test_eval_maze_is_not_mirrored_against_the_collection_maze():
     # Minari#304: a recovered eval env can be mirrored; our maps must have the free cells of the data's collection maps
-    collection = {"large-diverse": maps.LARGE_MAZE_DIVERSE_GR, "large-play": maps.LARGE_MAZE,
-                  "medium-diverse": maps.MEDIUM_MAZE_DIVERSE_GR, "umaze": maps.U_MAZE}
+    collection = {
+        "large-diverse": maps.LARGE_MAZE_DIVERSE_GR,
+        "large-play": maps.LARGE_MAZE,
+        "medium-diverse": maps.MEDIUM_MAZE_DIVERSE_GR,
+        "umaze": maps.U_MAZE,
+    }
     for maze, layout in collection.items():
         ours = explore.TASKS[f"antmaze-{maze}-v2"].maze_map
         assert [[cell == 1 for cell in row] for row in ours] == [[cell == 1 for cell in row] for row in layout]
@@ -111,7 +133,9 @@ def test_minari_flattening_and_boundaries(datasets):
     assert data.observations.shape == (2000, 29) and data.actions.shape == (2000, 8)
     assert np.flatnonzero(data.episode_ends).tolist() == list(range(99, 2000, 100))
     check_boundaries(data, 20)
-    by_directory = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"]))
+    by_directory = explore.load_dataset(
+        task, explore.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"])
+    )
     np.testing.assert_array_equal(by_directory.observations, data.observations)
 
 
@@ -150,8 +174,9 @@ def test_missing_dataset_says_how_to_get_it_without_retrying(tmp_path, monkeypat
 
 
 def test_size_mismatch_names_both_sizes(datasets, tmp_path):
-    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["pointmaze_id"],
-                        cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["pointmaze_id"], cwd=tmp_path, check=False
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     # flattened as antmaze data (achieved_goal ++ observation): 2 + 4
     assert "observation size 6 and action size 2" in result.stderr and "has 29 and 8" in result.stderr
@@ -163,7 +188,9 @@ def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
     truncated = tmp_path / "truncated.hdf5"
     truncated.write_bytes(datasets["hdf5"].read_bytes()[: datasets["hdf5"].stat().st_size // 2])
     for path in (garbage, truncated):
-        result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", path, cwd=tmp_path, check=False)
+        result = run_script(
+            "explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", path, cwd=tmp_path, check=False
+        )
         assert result.returncode == 2 and "Traceback" not in result.stderr
         assert f"cannot read dataset file {path}" in result.stderr
 
@@ -173,6 +200,13 @@ def test_d4rl_frame_antmaze_data_is_refused(datasets, tmp_path):
         raw = {key: file[key][()] for key in file}
     raw["observations"][:, :2] += np.array([8.0, 4.0])  # the D4RL frame puts the start cell at the origin
     np.savez(tmp_path / "d4rl_frame.npz", **raw)
-    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", tmp_path / "d4rl_frame.npz",
-                        cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-path",
+        tmp_path / "d4rl_frame.npz",
+        cwd=tmp_path,
+        check=False,
+    )
     assert result.returncode == 2 and "another maze or frame" in result.stderr and "D4RL" in result.stderr

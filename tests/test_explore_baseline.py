@@ -9,12 +9,47 @@ import pytest
 import torch
 from conftest import explore, only_run, read_scalars, run_script
 
-TINY = ["--total-timesteps", 300, "--learning-starts", 100, "--batch-size", 32, "--hidden-dim", 32, "--utd-ratio", 2,
-        "--num-qs", 4, "--eval-frequency", 200, "--eval-episodes", 1, "--rnd-learning-starts", 150, "--rm-learning-starts", 150]
-EXPECTED = ["charts/SPS", "charts/episodic_return", "charts/episodic_length", "charts/episodic_success", "charts/coverage",
-            "eval/episodic_return", "eval/episodic_length", "eval/success_rate", "losses/qf_loss", "losses/q_values",
-            "losses/actor_loss", "losses/alpha", "losses/alpha_loss", "losses/entropy", "losses/rnd_loss",
-            "losses/rm_reward_loss", "losses/rm_mask_loss"]
+TINY = [
+    "--total-timesteps",
+    300,
+    "--learning-starts",
+    100,
+    "--batch-size",
+    32,
+    "--hidden-dim",
+    32,
+    "--utd-ratio",
+    2,
+    "--num-qs",
+    4,
+    "--eval-frequency",
+    200,
+    "--eval-episodes",
+    1,
+    "--rnd-learning-starts",
+    150,
+    "--rm-learning-starts",
+    150,
+]
+EXPECTED = [
+    "charts/SPS",
+    "charts/episodic_return",
+    "charts/episodic_length",
+    "charts/episodic_success",
+    "charts/coverage",
+    "eval/episodic_return",
+    "eval/episodic_length",
+    "eval/success_rate",
+    "losses/qf_loss",
+    "losses/q_values",
+    "losses/actor_loss",
+    "losses/alpha",
+    "losses/alpha_loss",
+    "losses/entropy",
+    "losses/rnd_loss",
+    "losses/rm_reward_loss",
+    "losses/rm_mask_loss",
+]
 
 
 def losses_of(run_dir):
@@ -22,8 +57,16 @@ def losses_of(run_dir):
 
 
 def test_runs_end_to_end(datasets, tmp_path):
-    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-               "--save-model", cwd=tmp_path)
+    run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--save-model",
+        cwd=tmp_path,
+    )
     run_dir = only_run(tmp_path)
     scalars = read_scalars(run_dir)
     for tag in EXPECTED:
@@ -37,28 +80,70 @@ def test_runs_end_to_end(datasets, tmp_path):
 
 def test_online_baseline_and_d4rl_file(datasets, tmp_path):
     # the "Online" row of the paper needs no dataset at all
-    run_script("explore_baseline.py", "--env", "pointmaze-tiny-v0", "--offline-ratio", 0, "--no-rnd-offline", *TINY,
-               cwd=tmp_path / "online")
+    run_script(
+        "explore_baseline.py",
+        "--env",
+        "pointmaze-tiny-v0",
+        "--offline-ratio",
+        0,
+        "--no-rnd-offline",
+        *TINY,
+        cwd=tmp_path / "online",
+    )
     assert "losses/qf_loss" in read_scalars(only_run(tmp_path / "online"))
-    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", datasets["hdf5"],
-               "--offline-relabel-type", "gt", *TINY, cwd=tmp_path / "hdf5")
+    run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-path",
+        datasets["hdf5"],
+        "--offline-relabel-type",
+        "gt",
+        *TINY,
+        cwd=tmp_path / "hdf5",
+    )
     assert "losses/qf_loss" in read_scalars(only_run(tmp_path / "hdf5"))
 
 
 def test_seed_reproducible(datasets, tmp_path):
     for name in ("a", "b"):
-        run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-                   cwd=tmp_path / name)
+        run_script(
+            "explore_baseline.py",
+            "--env",
+            "antmaze-tiny-v0",
+            "--dataset-id",
+            datasets["antmaze_id"],
+            *TINY,
+            cwd=tmp_path / name,
+        )
     first, second = losses_of(only_run(tmp_path / "a")), losses_of(only_run(tmp_path / "b"))
     assert first and first == second
-    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-               "--seed", 2, cwd=tmp_path / "c")
+    run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--seed",
+        2,
+        cwd=tmp_path / "c",
+    )
     assert losses_of(only_run(tmp_path / "c")) != first
 
 
 def test_resume_gives_the_same_losses(datasets, tmp_path):
-    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--total-timesteps", 500,
-            "--checkpoint-frequency", 250]
+    args = [
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--total-timesteps",
+        500,
+        "--checkpoint-frequency",
+        250,
+    ]
     run_script("explore_baseline.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
     checkpoint = tmp_path / "checkpoint.pt"
@@ -86,16 +171,31 @@ def test_mismatched_checkpoint_is_refused(datasets, tmp_path):
 
 
 def test_nonfinite_loss_stops_with_a_checkpoint(datasets, tmp_path):
-    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-                        "--q-lr", 1e25, cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--q-lr",
+        1e25,
+        cwd=tmp_path,
+        check=False,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "losses/" in result.stderr and "at env step 200" in result.stderr
     assert (only_run(tmp_path) / "checkpoint_nonfinite.pt").exists()
 
 
 def fake_batch(rows, obs_dim=5, action_dim=3, reward=0.0):
-    return explore.Batch(torch.randn(rows, obs_dim), torch.rand(rows, action_dim) * 2 - 1, torch.full((rows,), reward),
-                         torch.ones(rows), torch.randn(rows, obs_dim))
+    return explore.Batch(
+        torch.randn(rows, obs_dim),
+        torch.rand(rows, action_dim) * 2 - 1,
+        torch.full((rows,), reward),
+        torch.ones(rows),
+        torch.randn(rows, obs_dim),
+    )
 
 
 @pytest.mark.parametrize("offline_ratio", [0.5, 0.25])
@@ -110,7 +210,16 @@ def test_every_minibatch_has_the_offline_share(offline_ratio):
 
 
 class Settings:
-    batch_size, utd_ratio, num_qs, num_min_qs, gamma, tau, backup_entropy, target_entropy = 8, 3, 4, 1, 0.99, 0.005, False, -1.5
+    batch_size, utd_ratio, num_qs, num_min_qs, gamma, tau, backup_entropy, target_entropy = (
+        8,
+        3,
+        4,
+        1,
+        0.99,
+        0.005,
+        False,
+        -1.5,
+    )
     policy_lr = q_lr = alpha_lr = 3e-4
 
 
@@ -135,19 +244,25 @@ def test_target_uses_only_the_chosen_target_critics():
     batch, next_actions = fake_batch(8, reward=-1.0), torch.rand(8, 3) * 2 - 1
     all_next_q = target(batch.next_observations, next_actions).detach()
     for members in ([2], [0, 3]):
-        _, _ = explore.critic_loss_fn(critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members),
-                                      torch.tensor(0.1), 0.99, False)
+        _, _ = explore.critic_loss_fn(
+            critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members), torch.tensor(0.1), 0.99, False
+        )
         subset = target(batch.next_observations, next_actions, torch.tensor(members)).detach()
         np.testing.assert_allclose(subset, all_next_q[members], rtol=1e-5, atol=1e-6)
         q = critic(batch.observations, batch.actions).detach()
         expected = ((q - (-1.0 + 0.99 * all_next_q[members].min(0).values)) ** 2).mean()
-        loss, _ = explore.critic_loss_fn(critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members),
-                                         torch.tensor(0.1), 0.99, False)
+        loss, _ = explore.critic_loss_fn(
+            critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members), torch.tensor(0.1), 0.99, False
+        )
         assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
     # masks stop the bootstrap
     terminal = batch._replace(masks=torch.zeros(8))
-    loss, _ = explore.critic_loss_fn(critic, target, terminal, next_actions, torch.zeros(8), torch.tensor([1]), torch.tensor(0.1), 0.99, False)
-    assert loss.item() == pytest.approx(((critic(batch.observations, batch.actions).detach() + 1.0) ** 2).mean().item(), rel=1e-5)
+    loss, _ = explore.critic_loss_fn(
+        critic, target, terminal, next_actions, torch.zeros(8), torch.tensor([1]), torch.tensor(0.1), 0.99, False
+    )
+    assert loss.item() == pytest.approx(
+        ((critic(batch.observations, batch.actions).detach() + 1.0) ** 2).mean().item(), rel=1e-5
+    )
 
 
 def test_target_critic_choice_is_random_per_minibatch():
@@ -159,10 +274,21 @@ def test_target_critic_choice_is_random_per_minibatch():
 def test_batched_ensemble_equals_a_loop_of_modules():
     torch.manual_seed(0)
     ensemble = explore.VectorizedQNetwork(5, 3, 16, 4)
-    loop = [torch.nn.Sequential(torch.nn.Linear(8, 16), torch.nn.LayerNorm(16, eps=1e-6), torch.nn.ReLU(),
-                                torch.nn.Linear(16, 16), torch.nn.LayerNorm(16, eps=1e-6), torch.nn.ReLU(),
-                                torch.nn.Linear(16, 16), torch.nn.LayerNorm(16, eps=1e-6), torch.nn.ReLU(),
-                                torch.nn.Linear(16, 1)) for _ in range(4)]
+    loop = [
+        torch.nn.Sequential(
+            torch.nn.Linear(8, 16),
+            torch.nn.LayerNorm(16, eps=1e-6),
+            torch.nn.ReLU(),
+            torch.nn.Linear(16, 16),
+            torch.nn.LayerNorm(16, eps=1e-6),
+            torch.nn.ReLU(),
+            torch.nn.Linear(16, 16),
+            torch.nn.LayerNorm(16, eps=1e-6),
+            torch.nn.ReLU(),
+            torch.nn.Linear(16, 1),
+        )
+        for _ in range(4)
+    ]
     net = ensemble.net
     with torch.no_grad():
         for e, module in enumerate(loop):
@@ -180,7 +306,7 @@ def test_batched_ensemble_equals_a_loop_of_modules():
     torch.testing.assert_close(q_batched, q_loop)
     target = torch.randn(8)
     ((q_batched - target) ** 2).mean().backward()
-    sum(((q - target) ** 2).mean() for q in q_loop) .div(4).backward()
+    sum(((q - target) ** 2).mean() for q in q_loop).div(4).backward()
     torch.testing.assert_close(net.hidden[0].weight.grad[2], loop[2][0].weight.grad.T)
 
 
@@ -200,10 +326,13 @@ def test_tanh_gaussian_log_prob():
     mean, log_std = actor(obs)
     noise = torch.randn(mean.shape, generator=torch.Generator().manual_seed(1))
     pre_tanh = mean + log_std.exp() * noise
-    distribution = torch.distributions.TransformedDistribution(torch.distributions.Normal(mean, log_std.exp()),
-                                                               torch.distributions.TanhTransform())
+    distribution = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean, log_std.exp()), torch.distributions.TanhTransform()
+    )
     torch.testing.assert_close(action, torch.tanh(pre_tanh))
-    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_tanh).sum(-1) - torch.log1p(-torch.tanh(pre_tanh) ** 2).sum(-1)
+    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_tanh).sum(-1) - torch.log1p(
+        -(torch.tanh(pre_tanh) ** 2)
+    ).sum(-1)
     torch.testing.assert_close(log_prob, reference, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(log_prob, distribution.log_prob(action).sum(-1), rtol=1e-3, atol=1e-3)
     assert torch.equal(actor.deterministic(obs), torch.tanh(mean))
@@ -276,5 +405,21 @@ def test_batched_update_gives_the_loop_of_modules_losses():
         for name, value in batched_losses.items():
             assert value.item() == pytest.approx(loop_losses[name].item(), rel=1e-4, abs=1e-6), name
     batch = fake_batch(8)
-    torch.testing.assert_close(agent.critic(batch.observations, batch.actions), loop.critic(batch.observations, batch.actions),
-                               rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(
+        agent.critic(batch.observations, batch.actions), loop.critic(batch.observations, batch.actions), rtol=1e-4, atol=1e-5
+    )
+
+
+def test_compile_flag_runs(datasets, tmp_path):
+    run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--compile",
+        cwd=tmp_path,
+    )
+    scalars = read_scalars(only_run(tmp_path))
+    assert len(scalars["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in scalars["losses/qf_loss"])

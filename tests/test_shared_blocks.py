@@ -48,8 +48,9 @@ def test_blocks_present_and_identical():
         canonical = parsed[files[0]][block]
         for name in files[1:]:
             if parsed[name][block] != canonical:
-                diff = "".join(difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True),
-                                                    files[0], name))
+                diff = "".join(
+                    difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True), files[0], name)
+                )
                 raise AssertionError(f"[shared:{block}] differs between {files[0]} and {name}:\n{diff}")
     for name, found in parsed.items():  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
         for block in found:
@@ -69,7 +70,10 @@ def write():
         for name in files[1:]:
             path = REPO / name
             text = path.read_text()
-            pattern = re.compile(rf"(^[ \t]*# \[shared:{re.escape(block)}\] begin\n).*?(^[ \t]*# \[shared:{re.escape(block)}\] end$)", re.M | re.S)
+            pattern = re.compile(
+                rf"(^[ \t]*# \[shared:{re.escape(block)}\] begin\n).*?(^[ \t]*# \[shared:{re.escape(block)}\] end$)",
+                re.M | re.S,
+            )
             path.write_text(pattern.sub(lambda m: m[1] + canonical + m[2], text, count=1))
             print(f"[shared:{block}] {files[0]} -> {name}")
 

@@ -57,12 +57,18 @@ class WaypointPlanner:
         self._distances = {}
 
     def cell_of(self, xy):
-        return (int(np.floor((self.rows * self.scale / 2 - xy[1]) / self.scale)),
-                int(np.floor((xy[0] + self.cols * self.scale / 2) / self.scale)))
+        return (
+            int(np.floor((self.rows * self.scale / 2 - xy[1]) / self.scale)),
+            int(np.floor((xy[0] + self.cols * self.scale / 2) / self.scale)),
+        )
 
     def centre_of(self, cell):
-        return np.array([(cell[1] + 0.5) * self.scale - self.cols * self.scale / 2,
-                         self.rows * self.scale / 2 - (cell[0] + 0.5) * self.scale])
+        return np.array(
+            [
+                (cell[1] + 0.5) * self.scale - self.cols * self.scale / 2,
+                self.rows * self.scale / 2 - (cell[0] + 0.5) * self.scale,
+            ]
+        )
 
     def distances_to(self, goal_cell):
         if goal_cell not in self._distances:  # cached per goal cell
@@ -107,8 +113,12 @@ def make_collection_env(task, episode_length):
 
 
 def make_eval_env_spec(task):
-    return gym.make(task.gym_id, maze_map=[list(row) for row in task.maze_map], continuing_task=False,
-                    max_episode_steps=task.max_episode_steps).spec
+    return gym.make(
+        task.gym_id,
+        maze_map=[list(row) for row in task.maze_map],
+        continuing_task=False,
+        max_episode_steps=task.max_episode_steps,
+    ).spec
 
 
 def collect(args, task):
@@ -138,13 +148,21 @@ def collect(args, task):
                 observations[key][t + 1] = value
         truncations = np.zeros(steps, dtype=bool)
         truncations[-1] = True
-        episodes.append(episode_buffer.EpisodeBuffer(
-            id=index, seed=args.seed * 1_000_003 + index, observations=observations, actions=actions, rewards=list(rewards),
-            terminations=[False] * steps, truncations=list(truncations)))
+        episodes.append(
+            episode_buffer.EpisodeBuffer(
+                id=index,
+                seed=args.seed * 1_000_003 + index,
+                observations=observations,
+                actions=actions,
+                rewards=list(rewards),
+                terminations=[False] * steps,
+                truncations=list(truncations),
+            )
+        )
         done_steps = index * args.episode_length + steps
         if (index + 1) % max(1, num_episodes // 20) == 0 or index == num_episodes - 1:
             elapsed = time.time() - start
-            print(f"{done_steps:,}/{args.num_steps:,} steps  {done_steps / elapsed:,.0f} steps/s  {goals_reached:,} goals reached")
+            print(f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals")
     return env, episodes
 
 
@@ -160,11 +178,19 @@ if __name__ == "__main__":
 
     if dataset_id in minari.list_local_datasets():
         if not args.overwrite:
-            raise SystemExit(f"error: {dataset_id} exists under {os.environ.get('MINARI_DATASETS_PATH', '~/.minari/datasets')}; "
-                             "pass --overwrite to replace it")
+            raise SystemExit(
+                f"error: {dataset_id} exists under {os.environ.get('MINARI_DATASETS_PATH', '~/.minari/datasets')}; "
+                "pass --overwrite to replace it"
+            )
         minari.delete_dataset(dataset_id)
     env, episodes = collect(args, task)
     dataset = minari.create_dataset_from_buffers(
-        dataset_id, episodes, env=env.spec, eval_env=make_eval_env_spec(task), algorithm_name="BFS waypoint planner + PD",
-        description=f"{args}", requirements=[f"gymnasium-robotics=={gymnasium_robotics.__version__}"])
+        dataset_id,
+        episodes,
+        env=env.spec,
+        eval_env=make_eval_env_spec(task),
+        algorithm_name="BFS waypoint planner + PD",
+        description=f"{args}",
+        requirements=[f"gymnasium-robotics=={gymnasium_robotics.__version__}"],
+    )
     print(f"wrote {dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps:,} steps")

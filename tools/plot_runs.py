@@ -49,7 +49,10 @@ if __name__ == "__main__":
     args = tyro.cli(Args)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     figure, axis = plt.subplots(figsize=(6, 4))
-    rows, table = [], ["| method | run | final | best | first eval >= %.1f | first goal env step |" % args.threshold, "|-|-|-|-|-|-|"]
+    rows, table = (
+        [],
+        ["| method | run | final | best | first eval >= %.1f | first goal env step |" % args.threshold, "|-|-|-|-|-|-|"],
+    )
     for index, group in enumerate(args.groups):
         label, pattern = group.split("=", 1)
         runs = sorted(glob.glob(pattern))
@@ -64,9 +67,14 @@ if __name__ == "__main__":
             axis.plot(steps, values, color=color, alpha=0.25, linewidth=1)
             crossing = steps[values >= args.threshold]
             first_goal = scalars.get("charts/first_goal_env_step", [(None, None)])[0][1]
-            table.append(f"| {label} | {os.path.basename(run)} | {values[-1]:.2f} | {values.max():.2f} | "
-                         f"{int(crossing[0]) if len(crossing) else 'never'} | {int(first_goal) if first_goal else 'never'} |")
-            rows += [{"method": label, "run": os.path.basename(run), "step": int(s), args.tag: float(v)} for s, v in zip(steps, values)]
+            table.append(
+                f"| {label} | {os.path.basename(run)} | {values[-1]:.2f} | {values.max():.2f} | "
+                f"{int(crossing[0]) if len(crossing) else 'never'} | {int(first_goal) if first_goal else 'never'} |"
+            )
+            rows += [
+                {"method": label, "run": os.path.basename(run), "step": int(s), args.tag: float(v)}
+                for s, v in zip(steps, values)
+            ]
         common = min(len(steps) for steps, _ in curves)
         mean = np.mean([values[:common] for _, values in curves], axis=0)
         axis.plot(curves[0][0][:common], mean, color=color, linewidth=2, label=f"{label} (mean of {len(runs)})")
