@@ -826,12 +826,6 @@ def load_checkpoint(path, args):
 # [shared:checkpoint] end
 
 
-def library_versions():
-    return {
-        name: importlib.metadata.version(name) for name in ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
-    }
-
-
 if __name__ == "__main__":
     args = tyro.cli(Args)
     task = resolve_task(args)
@@ -877,7 +871,8 @@ if __name__ == "__main__":
         )
     start_step = checkpoint["global_step"] if checkpoint else 0
     writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
-    settings = {**vars(args), **{f"version/{name}": version for name, version in library_versions().items()}}
+    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
         "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     )

@@ -11,7 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
-ALL = ["explore_baseline.py"]
+ALL = ["explore_baseline.py", "supe.py"]
 # block -> the scripts that must carry it; the first one is the canonical copy
 REQUIRED = {
     "args-common": ALL,
@@ -19,7 +19,8 @@ REQUIRED = {
     "load-dataset": ALL,
     "replay-buffer": ALL,
     "networks": ALL,
-    "rnd": ["explore_baseline.py"],
+    "rnd": ALL,
+    "skill-vae": ["supe.py"],
     "reward-model": ALL,
     "rlpd-agent": ALL,
     "evaluate": ALL,
