@@ -1002,6 +1002,7 @@ def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
     )
 
 
+@torch.no_grad()
 def run_skill(env, vae, obs, skill, task, horizon, gamma, device):
     """One high-level step: H decoder actions (fewer if the episode ends), reward sum_k gamma^k r_k of the executed steps."""
     reward, positions = 0.0, []
