@@ -975,6 +975,48 @@ def load_skills(path, vae, expected):
     vae.load_state_dict(saved["vae"])
 
 
+def pretrain_skills(vae, dataset, starts, args, writer, device):
+    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement."""
+    optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
+    observations, actions = torch.as_tensor(dataset.observations), torch.as_tensor(np.clip(dataset.actions, -1, 1))
+    offsets, step_start = torch.arange(args.skill_horizon), time.time()
+    for offline_step in range(1, args.offline_steps + 1):
+        chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]
+        index = chosen[:, None] + offsets  # [batch, H]
+        loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
+            step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
+            if not np.isfinite(loss.item()):
+                fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
+            writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
+            writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
+            writer.add_scalar("offline/step_time", step_time, offline_step)
+            eta = (args.offline_steps - offline_step) * step_time / 3600
+            print(
+                f"offline step {offline_step}/{args.offline_steps}  recon {recon_loss.item():.3f}  kl {kl_loss.item():.3f}  "
+                f"{step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
+                flush=True,
+            )
+            step_start = time.time()
+
+
+@torch.no_grad()
+def run_skill(env, vae, obs, skill, task, horizon, gamma, device):
+    """One high-level step: H decoder actions (fewer if the episode ends), reward sum_k gamma^k r_k of the executed steps."""
+    reward, positions = 0.0, []
+    for k in range(horizon):
+        positions.append(obs[:2])
+        action = vae.act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
+        obs, env_reward, terminated, truncated, info = env.step(action)
+        reward += gamma**k * training_reward(task, env_reward)
+        if terminated or truncated:
+            break
+    return obs, reward, terminated, truncated, info, k + 1, positions
+
+
 # [shared:skill-vae] end
 
 
@@ -1000,20 +1042,6 @@ def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
         masks=alive[:, -1],
         next_observations=dataset.next_observations[starts + horizon - 1],
     )
-
-
-@torch.no_grad()
-def run_skill(env, vae, obs, skill, task, horizon, gamma, device):
-    """One high-level step: H decoder actions (fewer if the episode ends), reward sum_k gamma^k r_k of the executed steps."""
-    reward, positions = 0.0, []
-    for k in range(horizon):
-        positions.append(obs[:2])
-        action = vae.act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
-        obs, env_reward, terminated, truncated, info = env.step(action)
-        reward += gamma**k * training_reward(task, env_reward)
-        if terminated or truncated:
-            break
-    return obs, reward, terminated, truncated, info, k + 1, positions
 
 
 def kl_actor_loss_fn(prior, coef):
@@ -1098,31 +1126,7 @@ if __name__ == "__main__":
         load_skills(args.skill_checkpoint, vae, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     else:
-        vae_optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
-        observations, actions = torch.as_tensor(dataset.observations), torch.as_tensor(np.clip(dataset.actions, -1, 1))
-        offsets = torch.arange(args.skill_horizon)
-        step_start = time.time()
-        for offline_step in range(1, args.offline_steps + 1):
-            chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]  # without replacement
-            index = chosen[:, None] + offsets
-            loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
-            vae_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            vae_optimizer.step()
-            if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
-                step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
-                writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
-                writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
-                writer.add_scalar("offline/step_time", step_time, offline_step)
-                if not np.isfinite(loss.item()):
-                    fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
-                print(
-                    f"offline step {offline_step}/{args.offline_steps}  "
-                    f"recon {recon_loss.item():.3f}  kl {kl_loss.item():.3f}  "
-                    f"{step_time * 1e3:.0f} ms/step  ETA {(args.offline_steps - offline_step) * step_time / 3600:.2f} h",
-                    flush=True,
-                )
-                step_start = time.time()
+        pretrain_skills(vae, dataset, starts, args, writer, device)
         skills_path = f"runs/{run_name}/skills.pt"
         torch.save({"settings": expected, "args": vars(args), "vae": vae.state_dict()}, skills_path)
         print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")

@@ -109,6 +109,22 @@ def datasets(tmp_path_factory):
     }
 
 
+# tiny settings shared by supe.py and online_traj_skill.py (same skills): a few offline steps, the update path reached
+SKILL_TINY = ["--offline-steps", 60, "--vae-log-frequency", 20, "--vae-batch-size", 32, "--vae-hidden-dim", 16,
+              "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 2,
+              "--updates-per-step", 2, "--num-qs", 4, "--eval-frequency", 200, "--eval-episodes", 1,
+              "--rnd-learning-starts", 150]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def supe_run(datasets, tmp_path_factory):
+    """A tiny supe.py run (offline skills + online) on the tiny antmaze; its folder holds skills.pt."""
+    cwd = tmp_path_factory.mktemp("supe")
+    run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *SKILL_TINY,
+               "--rm-learning-starts", 150, cwd=cwd)  # fmt: skip
+    return only_run(cwd)
+
+
 def run_script(script, *args, cwd, check=True, timeout=600):
     """Run a script in a subprocess (cwd keeps runs/ out of the repo); print its output on failure."""
     Path(cwd).mkdir(parents=True, exist_ok=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
-ALL = ["explore_baseline.py", "supe.py"]
+ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py"]
 # block -> the scripts that must carry it; the first one is the canonical copy
 REQUIRED = {
     "args-common": ALL,
@@ -20,8 +20,8 @@ REQUIRED = {
     "replay-buffer": ALL,
     "networks": ALL,
     "rnd": ALL,
-    "skill-vae": ["supe.py"],
-    "reward-model": ALL,
+    "skill-vae": ["supe.py", "online_traj_skill.py"],
+    "reward-model": ["explore_baseline.py", "supe.py"],
     "rlpd-agent": ALL,
     "evaluate": ALL,
     "checkpoint": ALL,

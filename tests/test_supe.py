@@ -6,46 +6,36 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import import_script, only_run, read_scalars, run_script
+from conftest import SKILL_TINY, import_script, only_run, read_scalars, run_script
 
 supe = import_script("supe")
-TINY = ["--offline-steps", 60, "--vae-log-frequency", 20, "--vae-batch-size", 32, "--vae-hidden-dim", 16,
-        "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 2,
-        "--updates-per-step", 2, "--num-qs", 4, "--eval-frequency", 200, "--eval-episodes", 1,
-        "--rnd-learning-starts", 150, "--rm-learning-starts", 150]  # fmt: skip
+TINY = SKILL_TINY + ["--rm-learning-starts", 150]
 EXPECTED = ["offline/recon_loss", "offline/kl_loss", "offline/step_time", "charts/SPS", "charts/episodic_return",
             "charts/episodic_success", "charts/coverage", "eval/success_rate", "eval/episodic_return", "losses/qf_loss",
             "losses/actor_loss", "losses/alpha", "losses/entropy", "losses/rnd_loss", "losses/rm_mask_loss"]  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def pretrained(datasets, tmp_path_factory):
-    cwd = tmp_path_factory.mktemp("supe")
-    run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, cwd=cwd)
-    return only_run(cwd)
-
-
-def test_runs_end_to_end_and_saves_skills(pretrained):
-    scalars = read_scalars(pretrained)
+def test_runs_end_to_end_and_saves_skills(supe_run):
+    scalars = read_scalars(supe_run)
     for tag in EXPECTED:
         assert tag in scalars, tag
     assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
     assert [step for step, _ in scalars["offline/recon_loss"]] == [20, 40, 60]
     assert scalars["eval/success_rate"][0][0] == 0 and scalars["eval/success_rate"][-1][0] == 400
-    saved = torch.load(pretrained / "skills.pt", weights_only=True)
+    saved = torch.load(supe_run / "skills.pt", weights_only=True)
     assert saved["settings"]["skill_dim"] == 8 and saved["settings"]["skill_horizon"] == 4
 
 
-def test_skill_checkpoint_skips_pretraining(datasets, pretrained, tmp_path):
+def test_skill_checkpoint_skips_pretraining(datasets, supe_run, tmp_path):
     result = run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-                        "--skill-checkpoint", pretrained / "skills.pt", cwd=tmp_path)  # fmt: skip
+                        "--skill-checkpoint", supe_run / "skills.pt", cwd=tmp_path)  # fmt: skip
     assert "pretraining skipped" in result.stdout
     scalars = read_scalars(only_run(tmp_path))
     assert "offline/recon_loss" not in scalars and "losses/qf_loss" in scalars
 
 
-def test_mismatched_skill_checkpoint_is_refused(datasets, pretrained, tmp_path):
-    skills = pretrained / "skills.pt"
+def test_mismatched_skill_checkpoint_is_refused(datasets, supe_run, tmp_path):
+    skills = supe_run / "skills.pt"
     cases = [(["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], "--skill-dim", 4], "skill_dim=4"),
              (["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], "--skill-horizon", 2], "skill_horizon=2"),
              (["--env", "pointmaze-umaze-v2", "--dataset-id", datasets["pointmaze_id"]], "another maze")]  # fmt: skip
