@@ -823,6 +823,24 @@ def load_checkpoint(path, args):
     return checkpoint
 
 
+def load_skills(path, modules, expected):
+    """Load a skills.pt into `modules`, refusing one made for another maze or with other shaping settings."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(f"cannot read skill checkpoint {path}: {error}")
+    for field, value in expected.items():
+        if saved["settings"].get(field) != value:
+            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
+            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
+    modules.load_state_dict(saved["skills"])
+
+
+def skill_maze(task):
+    """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
+    return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
+
+
 # [shared:checkpoint] end
 
 

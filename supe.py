@@ -849,13 +849,62 @@ def load_checkpoint(path, args):
     return checkpoint
 
 
+def load_skills(path, modules, expected):
+    """Load a skills.pt into `modules`, refusing one made for another maze or with other shaping settings."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(f"cannot read skill checkpoint {path}: {error}")
+    for field, value in expected.items():
+        if saved["settings"].get(field) != value:
+            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
+            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
+    modules.load_state_dict(saved["skills"])
+
+
+def skill_maze(task):
+    """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
+    return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
+
+
 # [shared:checkpoint] end
 
 
+# [shared:segments] begin
+def segment_starts(episode_ends, horizon):
+    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+
+
+def segment_returns(dataset, starts, horizon, gamma):
+    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    index = starts[:, None] + np.arange(horizon)
+    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
+    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+
+
+@torch.no_grad()
+def run_skill(env, act, obs, skill, task, horizon, gamma, device):
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
+    sum_k gamma^k r_k of the executed steps."""
+    reward, positions = 0.0, []
+    for k in range(horizon):
+        positions.append(obs[:2])
+        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
+        obs, env_reward, terminated, truncated, info = env.step(action)
+        reward += gamma**k * training_reward(task, env_reward)
+        if terminated or truncated:
+            break
+    return obs, reward, terminated, truncated, info, k + 1, positions
+
+
+# [shared:segments] end
+
+
 # [shared:skill-vae] begin
-SKILL_FIELDS = ("skill_maze", "obs_dim", "action_dim", "skill_dim", "skill_horizon", "vae_hidden_dim")
-
-
 def lecun_normal_(weight):
     """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
     std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
@@ -948,31 +997,10 @@ def vae_loss(vae, observations, actions, kl_coef):
     return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
 
 
-def segment_starts(episode_ends, horizon):
-    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
-    ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
-
-
 def skill_settings(args, task, obs_dim, action_dim):
     """What shapes the skills; a skills.pt made with other values is refused."""
-    maze = tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map) if task.maze_map else task.name
     settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
-    return dict(skill_maze=str(maze), vae_hidden_dim=args.vae_hidden_dim, **settings)
-
-
-def load_skills(path, vae, expected):
-    """Load skills.pt into `vae`, refusing a checkpoint made for another maze, observation size, skill size or H."""
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        fail(f"cannot read skill checkpoint {path}: {error}")
-    for field in SKILL_FIELDS:
-        if saved["settings"].get(field) != expected[field]:
-            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
-            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={expected[field]!r}")
-    vae.load_state_dict(saved["vae"])
+    return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
 
 
 def pretrain_skills(vae, dataset, starts, args, writer, device):
@@ -1003,20 +1031,6 @@ def pretrain_skills(vae, dataset, starts, args, writer, device):
             step_start = time.time()
 
 
-@torch.no_grad()
-def run_skill(env, vae, obs, skill, task, horizon, gamma, device):
-    """One high-level step: H decoder actions (fewer if the episode ends), reward sum_k gamma^k r_k of the executed steps."""
-    reward, positions = 0.0, []
-    for k in range(horizon):
-        positions.append(obs[:2])
-        action = vae.act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
-        obs, env_reward, terminated, truncated, info = env.step(action)
-        reward += gamma**k * training_reward(task, env_reward)
-        if terminated or truncated:
-            break
-    return obs, reward, terminated, truncated, info, k + 1, positions
-
-
 # [shared:skill-vae] end
 
 
@@ -1024,22 +1038,18 @@ def run_skill(env, vae, obs, skill, task, horizon, gamma, device):
 @torch.no_grad()
 def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
     """Every allowed segment -> one high-level transition (s_t, clip(tanh(mu_q)), discounted reward, mask, s_t+H)."""
-    steps = np.arange(horizon)
     labels = []
     for begin in range(0, len(starts), chunk):
-        index = starts[begin : begin + chunk, None] + steps  # [n, H]
+        index = starts[begin : begin + chunk, None] + np.arange(horizon)  # [n, H]
         observations = torch.as_tensor(dataset.observations[index], device=device)
         actions = torch.as_tensor(np.clip(dataset.actions[index], -1 + 1e-5, 1 - 1e-5), device=device)
         labels.append(torch.tanh(vae.encoder(observations, actions)[0]).clamp(-1 + 1e-5, 1 - 1e-5).cpu().numpy())
-    index = starts[:, None] + steps
-    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from a terminal step on
-    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)  # rewards up to the terminal count
-    rewards = (dataset.rewards[index] * alive_before * gamma**steps).sum(1)
+    rewards, masks = segment_returns(dataset, starts, horizon, gamma)
     return dict(
         observations=dataset.observations[starts],
         actions=np.concatenate(labels),
         rewards=rewards,
-        masks=alive[:, -1],
+        masks=masks,
         next_observations=dataset.next_observations[starts + horizon - 1],
     )
 
@@ -1128,7 +1138,7 @@ if __name__ == "__main__":
     else:
         pretrain_skills(vae, dataset, starts, args, writer, device)
         skills_path = f"runs/{run_name}/skills.pt"
-        torch.save({"settings": expected, "args": vars(args), "vae": vae.state_dict()}, skills_path)
+        torch.save({"settings": expected, "args": vars(args), "skills": vae.state_dict()}, skills_path)
         print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")
     vae.requires_grad_(False)
 
@@ -1241,7 +1251,7 @@ if __name__ == "__main__":
                 action = agent.actor.sample(obs_tensor)[0].clamp(-tanh_bound, tanh_bound)
         # the meta-step: H decoder steps; the reward sums gamma^k r_k over the executed steps only (docs/supe.md)
         next_obs, reward, terminated, truncated, info, steps, positions = run_skill(
-            env, vae, obs, torch.atanh(action), task, horizon, args.gamma, device
+            env, vae.act, obs, torch.atanh(action), task, horizon, args.gamma, device
         )
         # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
         online_buffer.add(obs, action[0], reward, 1.0 - float(terminated), next_obs)

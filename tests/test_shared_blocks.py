@@ -21,6 +21,7 @@ REQUIRED = {
     "networks": ALL,
     "rnd": ALL,
     "skill-vae": ["supe.py", "online_traj_skill.py"],
+    "segments": ["supe.py", "online_traj_skill.py"],
     "reward-model": ["explore_baseline.py", "supe.py"],
     "rlpd-agent": ALL,
     "evaluate": ALL,

@@ -23,7 +23,11 @@ def test_runs_end_to_end_and_saves_skills(supe_run):
     assert [step for step, _ in scalars["offline/recon_loss"]] == [20, 40, 60]
     assert scalars["eval/success_rate"][0][0] == 0 and scalars["eval/success_rate"][-1][0] == 400
     saved = torch.load(supe_run / "skills.pt", weights_only=True)
-    assert saved["settings"]["skill_dim"] == 8 and saved["settings"]["skill_horizon"] == 4
+    assert (
+        "encoder.gru.weight_hh_l0" in saved["skills"]
+        and saved["settings"]["skill_dim"] == 8
+        and saved["settings"]["skill_horizon"] == 4
+    )
 
 
 def test_skill_checkpoint_skips_pretraining(datasets, supe_run, tmp_path):
@@ -113,12 +117,12 @@ def test_meta_step_discounts_and_stops_at_termination():
     vae = supe.SkillVAE(4, 2, 16, 3, 4)
     obs, skill = np.zeros(4, dtype=np.float32), torch.zeros(1, 3)
     env = ScriptedEnv(goal_at=99)
-    next_obs, reward, terminated, _, _, steps, positions = supe.run_skill(env, vae, obs, skill, task, 4, 0.99, "cpu")
+    next_obs, reward, terminated, _, _, steps, positions = supe.run_skill(env, vae.act, obs, skill, task, 4, 0.99, "cpu")
     assert steps == 4 and len(env.actions) == 4 and next_obs[0] == 4.0 and not terminated
     assert reward == pytest.approx(-(1 + 0.99 + 0.99**2 + 0.99**3))
     assert all(np.abs(a).max() <= 1.0 for a in env.actions)  # decoder samples clipped to [-1, 1]
     env = ScriptedEnv(goal_at=1)
-    _, reward, terminated, _, info, steps, positions = supe.run_skill(env, vae, obs, skill, task, 4, 0.99, "cpu")
+    _, reward, terminated, _, info, steps, positions = supe.run_skill(env, vae.act, obs, skill, task, 4, 0.99, "cpu")
     assert steps == 2 and terminated and info["success"] and len(positions) == 2
     assert reward == pytest.approx(-1.0 + 0.99 * 0.0)  # only the executed steps count
 
