@@ -11,7 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
-ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py"]
+ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py", "hilp_offline.py"]
 # block -> the scripts that must carry it; the first one is the canonical copy
 REQUIRED = {
     "args-common": ALL,
@@ -21,8 +21,8 @@ REQUIRED = {
     "networks": ALL,
     "rnd": ALL,
     "skill-vae": ["supe.py", "online_traj_skill.py"],
-    "segments": ["supe.py", "online_traj_skill.py"],
-    "reward-model": ["explore_baseline.py", "supe.py"],
+    "segments": ["supe.py", "online_traj_skill.py", "hilp_offline.py"],
+    "reward-model": ["explore_baseline.py", "supe.py", "hilp_offline.py"],
     "rlpd-agent": ALL,
     "evaluate": ALL,
     "checkpoint": ALL,

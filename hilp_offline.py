@@ -1,0 +1,1362 @@
+"""HILP w/ Offline Data: HILP skills pretrained offline, then SUPE's online high-level agent over them, which also uses
+the offline data a second time (segments relabelled with their HILP skill direction and optimistic rewards).
+
+Offline, HILP (Park et al., "Foundation Policies with Hilbert Representations", arXiv 2402.15567) learns phi(s) in R^32
+such that -||phi(s) - phi(g)|| is a goal-conditioned value, and a skill policy pi(a | s, z) that moves phi along unit
+directions z (intrinsic reward (phi(s') - phi(s)) . z, IQL value and critics, AWR actor). Online, a high-level RLPD agent
+picks z every 4 steps. `--offline-ratio 0 --no-rnd-offline` gives the paper's "Online w/ HILP Skills".
+Reference: aarontrinh02/MoSAUD @ 290ab07 (train_finetuning_supe_hilp.py) with seohongpark/HILP (hilp_gcrl).
+Docs: docs/hilp_offline.md
+Usage: python hilp_offline.py --env antmaze-large-diverse-v2
+"""
+
+import contextlib
+import copy
+import importlib.metadata
+import io
+import os
+import random
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from typing import Literal, NamedTuple, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+from typing_extensions import Annotated
+
+with contextlib.redirect_stderr(io.StringIO()):  # gymnasium-robotics prints an unrelated Adroit notice at import
+    import gymnasium_robotics
+    from gymnasium_robotics.envs.maze import maps
+
+
+@dataclass
+class Args:
+    # [shared:args-common] begin
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible either way)"""
+    cuda: bool = True
+    """use CUDA when available (falls back to CPU)"""
+    track: bool = False
+    """track the run with Weights and Biases (needs `pip install wandb`)"""
+    wandb_project_name: str = "supe"
+    """the wandb project name (one project for all four scripts, so runs overlay)"""
+    wandb_entity: Optional[str] = None
+    """the entity (team) of wandb's project"""
+    capture_video: bool = False
+    """save videos of the first evaluation episode of each round to `videos/{run_name}` (needs moviepy)"""
+    save_model: bool = False
+    """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
+    env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
+    """the task name (D4RL-style, e.g. antmaze-large-diverse-v2, antmaze-large-diverse-v2-3, kitchen-mixed-v0)"""
+    dataset_id: Optional[str] = None
+    """a Minari dataset id to use instead of the task's default (e.g. one made by tools/, in a local namespace)"""
+    dataset_path: Optional[str] = None
+    """load the offline data from this local Minari dataset directory, or from an .hdf5/.npz file with the D4RL keys"""
+    eval_frequency: int = 10_000
+    """evaluate every N environment steps (and at step 0 and at the end)"""
+    eval_episodes: int = 10
+    """number of deterministic evaluation episodes per evaluation"""
+    checkpoint_frequency: int = 0
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
+    resume: Optional[str] = None
+    """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
+    compile: bool = False
+    """torch.compile the update (opt-in: ~1 min of compilation on CPU, faster afterwards)"""
+    # [shared:args-common] end
+
+    # Algorithm specific arguments: the offline HILP phase
+    offline_steps: int = 1_000_000
+    """gradient steps of HILP pretraining (the reference: 1M for antmaze, 500k for kitchen)"""
+    skill_checkpoint: Optional[str] = None
+    """load pretrained HILP skills from this skills.pt and skip pretraining"""
+    skill_dim: int = 32
+    """size of phi(s) and of the unit skill directions z"""
+    skill_horizon: int = 4
+    """low-level steps each skill is held for online (and the length of the relabelled offline segments)"""
+    hilp_hidden_dim: int = 512
+    """width of HILP's three-layer MLPs (phi, skill value, skill critics, skill actor)"""
+    hilp_lr: float = 3e-4
+    """the learning rate of HILP (one Adam over all its networks)"""
+    hilp_batch_size: int = 1024
+    """transitions per HILP gradient step"""
+    hilp_gamma: float = 0.99
+    """HILP's discount, for the goal-conditioned value and the skill critics"""
+    hilp_tau: float = 0.005
+    """Polyak rate of HILP's target networks"""
+    value_expectile: float = 0.95
+    """expectile of the goal-conditioned value (phi) loss"""
+    skill_expectile: float = 0.9
+    """expectile of the skill value loss"""
+    awr_temperature: float = 10.0
+    """inverse temperature of the AWR skill actor (weights exp(temperature * advantage), clipped at 100)"""
+    p_trajgoal: float = 0.625
+    """probability that a goal is a later state of the same episode (geometric offset); else a random dataset state"""
+    hilp_fixed_skills: bool = False
+    """reuse one fixed batch of random skills for all of pretraining, like the HILP fork SUPE's checkpoints came from"""
+    hilp_log_frequency: int = 1_000
+    """log the HILP losses every N offline steps"""
+
+    # Algorithm specific arguments: the online high-level agent
+    total_timesteps: int = 300_000
+    """total environment (low-level) steps of online training"""
+    learning_starts: int = 5_000
+    """env steps of uniformly random skills in (-1, 1)^skill_dim before the first update"""
+    buffer_size: Optional[int] = None
+    """capacity of the online high-level buffer (default: total_timesteps, so nothing is evicted)"""
+    batch_size: int = 256
+    """the critic minibatch size"""
+    utd_ratio: int = 20
+    """critic minibatches per update call; the actor and temperature step once per call"""
+    updates_per_step: int = 4
+    """update calls per high-level step (4 x UTD 20 = the 20 critic steps per env step of ExPLORe)"""
+    offline_ratio: float = 0.5
+    """fraction of every minibatch drawn from the relabelled offline segments (0 = online data only)"""
+    gamma: float = 0.99
+    """discount per high-level step in the TD target, and per low-level step inside a skill (as the reference)"""
+    tau: float = 0.005
+    """target network Polyak rate"""
+    policy_lr: float = 3e-4
+    """the learning rate of the high-level actor"""
+    q_lr: float = 3e-4
+    """the learning rate of the critic ensemble"""
+    alpha_lr: float = 3e-4
+    """the learning rate of the entropy temperature"""
+    hidden_dim: int = 256
+    """width of the high-level actor, critics, RND and reward model"""
+    num_qs: int = 10
+    """number of critics in the ensemble"""
+    num_min_qs: Optional[int] = None
+    """number of random target critics the TD target takes the min over (default: 1 mazes, 2 kitchen)"""
+    init_temperature: Optional[float] = None
+    """initial entropy temperature alpha (default: 0.05 mazes, 1.0 kitchen)"""
+    target_entropy: Optional[float] = None
+    """the entropy target (default: -skill_dim / 2 = -16)"""
+    backup_entropy: bool = False
+    """subtract the entropy term in the TD target (off in every SUPE run)"""
+    offline_relabel_type: Optional[Literal["min", "pred", "gt"]] = None
+    """offline reward label: `min` dataset minimum, `pred` reward model, `gt` dataset (default: min mazes, pred kitchen)"""
+    rnd_coef: float = 8.0
+    """RND bonus coefficient on (s, tanh z)"""
+    rnd_offline: bool = True
+    """add the RND bonus to the relabelled offline rewards"""
+    rnd_online: bool = True
+    """add the RND bonus to online rewards"""
+    rnd_learning_starts: int = 10_000
+    """env step from which the RND predictor trains (on the newest high-level transition)"""
+    rm_learning_starts: Optional[int] = None
+    """env step from which the reward model trains (default: 10000 mazes, 5000 kitchen)"""
+
+
+# [shared:tasks] begin
+@dataclass(frozen=True)
+class Task:
+    name: str
+    domain: str  # "antmaze", "pointmaze" or "kitchen"
+    gym_id: str
+    max_episode_steps: int
+    dataset_id: Optional[str] = None  # the default Minari dataset
+    maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
+    kitchen_tasks: tuple = ()
+
+
+def _with_start_and_goal(layout, goal_cell):
+    rows = [list(row) for row in layout]
+    rows[1][1], rows[goal_cell[0]][goal_cell[1]] = "r", "g"  # SUPE always starts in cell (1, 1)
+    return tuple(tuple(row) for row in rows)
+
+
+def _build_tasks():
+    tasks = {}
+    # goal cells of the D4RL eval maps and of SUPE's goal variants -2/-3/-4 (wilcoxsonm21/d4rl maze_env.py)
+    goals = {
+        "umaze": (maps.U_MAZE, {"": (3, 1)}),
+        "medium": (maps.MEDIUM_MAZE, {"": (6, 6), "-2": (1, 5), "-3": (6, 1), "-4": (6, 3)}),
+        "large": (maps.LARGE_MAZE, {"": (7, 9), "-2": (7, 2), "-3": (1, 10), "-4": (7, 6)}),
+    }
+    antmaze = {"umaze": "AntMaze_UMaze-v5", "medium": "AntMaze_Medium-v5", "large": "AntMaze_Large-v5"}
+    pointmaze_steps = {"umaze": 300, "medium": 600, "large": 800}
+    for maze, datasets in [
+        ("umaze", ["umaze", "umaze-diverse"]),
+        ("medium", ["medium-play", "medium-diverse"]),
+        ("large", ["large-play", "large-diverse"]),
+    ]:
+        layout, goal_cells = goals[maze]
+        for suffix, cell in goal_cells.items():
+            maze_map = _with_start_and_goal(layout, cell)
+            steps = 700 if maze == "umaze" else 1000
+            for name in datasets:
+                task_id = f"antmaze-{name}-v2{suffix}"
+                tasks[task_id] = Task(task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map)
+            task_id, pointmaze = (
+                f"pointmaze-{maze}-v2{suffix}",
+                f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3",
+            )
+            tasks[task_id] = Task(
+                task_id, "pointmaze", pointmaze, pointmaze_steps[maze], f"D4RL/pointmaze/{maze}-v2", maze_map
+            )
+    # a 3x5 corridor for tests and smoke runs (no default dataset)
+    corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
+    tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
+    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
+    kitchen = {
+        "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
+        "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
+        "mixed": ("microwave", "kettle", "bottom burner", "light switch"),
+    }
+    for name, subtasks in kitchen.items():
+        task_id = f"kitchen-{name}-v0"
+        tasks[task_id] = Task(task_id, "kitchen", "FrankaKitchen-v1", 280, f"D4RL/kitchen/{name}-v2", None, subtasks)
+    return tasks
+
+
+TASKS = _build_tasks()
+# per-domain settings of the SUPE README commands, shared by every method (an explicit flag always wins)
+DOMAIN_DEFAULTS = {
+    "antmaze": dict(offline_relabel_type="min", num_min_qs=1, init_temperature=0.05, rm_learning_starts=10_000),
+    "kitchen": dict(offline_relabel_type="pred", num_min_qs=2, init_temperature=1.0, rm_learning_starts=5_000),
+}
+DOMAIN_DEFAULTS["pointmaze"] = DOMAIN_DEFAULTS["antmaze"]  # point mazes reuse AntMaze's algorithm settings
+KITCHEN_OBS_INDICES = np.r_[0:9, 18:39]  # robot qpos (9) + object qpos (21): SUPE's 30-dim goal-masked observation
+
+
+def fail(message):
+    """Print one actionable line and exit with code 2 (bad input, never a traceback)."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def resolve_task(args):
+    """Look up the task and fill the per-domain defaults of the fields left at None."""
+    if args.env_id not in TASKS:
+        fail(f"unknown --env {args.env_id!r}; valid names: {', '.join(TASKS)}")
+    task = TASKS[args.env_id]
+    for field, value in DOMAIN_DEFAULTS[task.domain].items():
+        if getattr(args, field, 0) is None:
+            setattr(args, field, value)
+    return task
+
+
+def flatten_observation(domain, obs):
+    """Dict observation (one step, or stacked dataset arrays) -> the flat vector every script uses."""
+    if domain == "antmaze":  # D4RL's 29-dim layout: xy first, then the 27-dim ant state
+        return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(np.float32)
+    if domain == "pointmaze":  # [x, y, vx, vy]
+        return np.asarray(obs["observation"], dtype=np.float32)
+    return np.asarray(obs["observation"], dtype=np.float32)[..., KITCHEN_OBS_INDICES]
+
+
+def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
+    """Single env with the flat observation, episode statistics and actions clipped to [-1, 1]."""
+    render_mode = "rgb_array" if video_folder else None
+    if task.domain == "kitchen":
+        # the training env pays the number of completed subtasks at every step and never ends early (SUPE's patch);
+        # the eval env pays each subtask once and terminates when all are done
+        env = gym.make(
+            task.gym_id,
+            tasks_to_complete=list(task.kitchen_tasks),
+            max_episode_steps=task.max_episode_steps,
+            remove_task_when_completed=eval_env,
+            terminate_on_tasks_completed=eval_env,
+            render_mode=render_mode,
+        )
+    else:
+        extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}  # 27-dim ant state
+        env = gym.make(
+            task.gym_id,
+            maze_map=[list(row) for row in task.maze_map],
+            continuing_task=False,
+            max_episode_steps=task.max_episode_steps,
+            render_mode=render_mode,
+            **extra,
+        )
+    if video_folder:  # the first episode of every evaluation round
+        env = gym.wrappers.RecordVideo(
+            env, video_folder, lambda episode: episode % episodes_per_video == 0, disable_logger=True
+        )
+    flat_dim = flatten_observation(task.domain, env.observation_space.sample()).shape[-1]
+    flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim,), np.float32)
+    env = gym.wrappers.TransformObservation(env, lambda obs: flatten_observation(task.domain, obs), flat_space)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    return gym.wrappers.ClipAction(env)
+
+
+def training_reward(task, reward):
+    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1), kitchen is raw."""
+    return reward if task.domain == "kitchen" else reward - 1.0
+
+
+def episode_success(task, info):
+    """Goal reached (mazes) or every subtask completed at some point of the episode (kitchen)."""
+    if task.domain == "kitchen":
+        return len(info["episode_task_completions"]) == len(task.kitchen_tasks)
+    return bool(info["success"])
+
+
+def maze_cell_of(task, xy):
+    """(row, col) of the maze cell holding each xy (gymnasium-robotics frame: centred, y up, rows down)."""
+    scale = 4.0 if task.domain == "antmaze" else 1.0
+    rows, cols = len(task.maze_map), len(task.maze_map[0])
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    row = np.floor((rows * scale / 2 - xy[:, 1]) / scale).astype(int)
+    col = np.floor((xy[:, 0] + cols * scale / 2) / scale).astype(int)
+    return row, col
+
+
+# [shared:tasks] end
+
+
+# [shared:load-dataset] begin
+class Dataset(NamedTuple):
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminals: np.ndarray  # the episode ended in a true terminal state
+    next_observations: np.ndarray
+    episode_ends: np.ndarray  # the last transition of an episode (next_observations[i] != observations[i + 1])
+
+
+def _minari_dataset(dataset_id, dataset_path):
+    import minari
+
+    if dataset_path is not None:
+        data_dir = (
+            dataset_path if os.path.exists(os.path.join(dataset_path, "metadata.json")) else os.path.join(dataset_path, "data")
+        )
+        if not os.path.exists(os.path.join(data_dir, "metadata.json")):
+            fail(f"--dataset-path {dataset_path} is neither a Minari dataset directory nor an .hdf5/.npz file")
+        try:
+            return minari.MinariDataset(data_dir)
+        except Exception as error:
+            fail(f"cannot read the Minari dataset at {dataset_path}: {error}")
+    root = os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
+    how_to = (
+        f"download it on a machine with internet (`pip install 'minari[hf]'` then `minari download {dataset_id}`), "
+        f"copy it under {root} (or set MINARI_DATASETS_PATH), or pass --dataset-path"
+    )
+    try:
+        return minari.load_dataset(dataset_id)
+    except FileNotFoundError:
+        pass
+    except Exception as error:
+        fail(f"cannot read the Minari dataset {dataset_id} under {root}: {error}")
+    try:  # fail fast instead of letting the downloader retry for half a minute
+        import huggingface_hub  # noqa: F401
+
+        socket.create_connection(("huggingface.co", 443), timeout=5).close()
+    except ImportError:
+        fail(f"dataset {dataset_id} is not in {root} and huggingface_hub is missing, so it cannot be downloaded; {how_to}")
+    except OSError:
+        fail(f"dataset {dataset_id} is not in {root} and huggingface.co cannot be reached; {how_to}")
+    print(f"downloading {dataset_id} into {root} (first use only)")
+    try:
+        return minari.load_dataset(dataset_id, download=True)
+    except Exception as error:
+        fail(f"downloading {dataset_id} failed ({error}); {how_to}")
+
+
+def _flatten_minari(domain, dataset):
+    parts = {key: [] for key in Dataset._fields}
+    for episode in dataset.iterate_episodes():
+        obs = flatten_observation(domain, episode.observations)
+        steps = len(episode.actions)
+        if len(obs) != steps + 1:  # Minari stores T+1 observations (v0 datasets did not: Minari#199)
+            fail(f"episode {episode.id} of {dataset.spec.dataset_id} has {len(obs)} observations for {steps} steps")
+        ends = np.zeros(steps, dtype=bool)
+        ends[-1] = True
+        for key, value in zip(
+            Dataset._fields, (obs[:-1], episode.actions, episode.rewards, episode.terminations, obs[1:], ends)
+        ):
+            parts[key].append(np.asarray(value))
+    return {key: np.concatenate(value) for key, value in parts.items()}
+
+
+def _read_d4rl_file(domain, path):
+    try:
+        if path.endswith(".npz"):
+            with np.load(path) as file:
+                raw = {key: file[key] for key in file.files}
+        else:
+            import h5py
+
+            with h5py.File(path, "r") as file:
+                raw = {key: file[key][()] for key in file.keys() if isinstance(file[key], h5py.Dataset)}
+    except Exception as error:
+        fail(f"cannot read dataset file {path}: {error}")
+    missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
+    if missing:
+        fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
+    obs = raw["observations"].astype(np.float32)
+    if domain == "kitchen" and obs.shape[-1] == 60:
+        obs = obs[:, :30]  # D4RL kitchen: drop the 30-dim goal block, as SUPE does
+    timeouts = raw.get("timeouts", np.zeros(len(obs), dtype=bool)).astype(bool)
+    if "next_observations" in raw:
+        next_obs, keep = raw["next_observations"].astype(np.float32)[:, : obs.shape[1]], np.ones(len(obs), dtype=bool)
+    else:  # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
+        next_obs, keep = np.concatenate([obs[1:], obs[-1:]]), ~timeouts
+        keep[-1] = False
+    obs, next_obs = obs[keep], next_obs[keep]
+    # SUPE's D4RLDataset: an episode ends wherever next_observations[i] != observations[i + 1]
+    ends = np.ones(len(obs), dtype=bool)
+    ends[:-1] = np.linalg.norm(obs[1:] - next_obs[:-1], axis=-1) > 1e-6
+    return dict(
+        observations=obs,
+        actions=raw["actions"][keep],
+        rewards=raw["rewards"][keep],
+        terminals=raw["terminals"][keep],
+        next_observations=next_obs,
+        episode_ends=ends,
+    )
+
+
+def load_dataset(task, env, dataset_id=None, dataset_path=None):
+    """The offline data as flat float32 transitions with exact episode boundaries, checked against the env."""
+    if dataset_path is not None and not os.path.exists(dataset_path):
+        fail(f"--dataset-path {dataset_path} does not exist")
+    if dataset_path is not None and dataset_path.endswith((".hdf5", ".h5", ".npz")):
+        data, source = _read_d4rl_file(task.domain, dataset_path), dataset_path
+    else:
+        dataset_id = dataset_id or task.dataset_id
+        if dataset_id is None and dataset_path is None:
+            fail(f"--env {task.name} has no default dataset; pass --dataset-id or --dataset-path")
+        data, source = _flatten_minari(task.domain, _minari_dataset(dataset_id, dataset_path)), dataset_path or dataset_id
+    data = Dataset(
+        **{
+            key: np.asarray(data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool)
+            for key in Dataset._fields
+        }
+    )
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    if data.observations.shape[1] != obs_dim or data.actions.shape[1] != action_dim:
+        fail(
+            f"dataset {source} has observation size {data.observations.shape[1]} and action size {data.actions.shape[1]}, "
+            f"but {task.name} has {obs_dim} and {action_dim}"
+        )
+    if not all(np.isfinite(array).all() for array in (data.observations, data.actions, data.rewards, data.next_observations)):
+        fail(f"dataset {source} contains NaN or inf values")
+    if task.maze_map is not None:  # D4RL antmaze files use another maze frame and ant (shared/DATA.md §1.4): refuse them
+        row, col = maze_cell_of(task, data.observations[:, :2])
+        inside = (row >= 0) & (row < len(task.maze_map)) & (col >= 0) & (col < len(task.maze_map[0]))
+        free = np.zeros(len(row), dtype=bool)
+        free[inside] = np.array(task.maze_map, dtype=object)[row[inside], col[inside]] != 1
+        if free.mean() < 0.95:
+            fail(
+                f"only {free.mean():.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze: "
+                "the data belongs to another maze or frame (original D4RL antmaze .hdf5 files use the D4RL frame and ant, "
+                "not gymnasium-robotics'; use the Minari D4RL/antmaze datasets)"
+            )
+    print(f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}")
+    return data
+
+
+# [shared:load-dataset] end
+
+
+# [shared:replay-buffer] begin
+class Batch(NamedTuple):
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    masks: torch.Tensor  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    next_observations: torch.Tensor
+
+
+class ReplayBuffer:
+    """Preallocated float32 transitions on the device; `sample` draws uniformly with replacement."""
+
+    def __init__(self, obs_dim, action_dim, capacity, device):
+        self.capacity, self.size = capacity, 0
+        shapes = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim)
+        self.storage = {key: torch.zeros((capacity, dim), dtype=torch.float32, device=device) for key, dim in shapes.items()}
+
+    def add(self, obs, action, reward, mask, next_obs):
+        index = self.size % self.capacity
+        for key, value in zip(Batch._fields, (obs, action, reward, mask, next_obs)):
+            self.storage[key][index] = torch.as_tensor(value, dtype=torch.float32)
+        self.size += 1
+
+    def extend(self, **arrays):
+        count = len(arrays["observations"])
+        for key, value in arrays.items():
+            self.storage[key][self.size : self.size + count] = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+        self.size += count
+
+    def sample(self, count):
+        index = torch.randint(0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device)
+        return Batch(
+            *(
+                self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
+                for key in Batch._fields
+            )
+        )
+
+    def state_dict(self):
+        filled = min(self.size, self.capacity)
+        return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
+
+    def load_state_dict(self, state):
+        self.size = state["size"]
+        for key, value in self.storage.items():
+            value[: len(state[key])] = state[key]
+
+
+# [shared:replay-buffer] end
+
+
+# ALGO LOGIC: networks
+# [shared:networks] begin
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def flax_init_(weight, bias=None):
+    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
+    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
+    bound = (6.0 / (fan_in + fan_out)) ** 0.5
+    nn.init.uniform_(weight, -bound, bound)
+    if bias is not None:
+        nn.init.zeros_(bias)
+
+
+def mlp(in_dim, hidden_dim, num_layers, out_dim):
+    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
+    layers, dim = [], in_dim
+    for _ in range(num_layers):
+        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
+        dim = hidden_dim
+    layers.append(nn.Linear(dim, out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+    return nn.Sequential(*layers)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
+
+    def __init__(self, num_members, in_dim, out_dim):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
+        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
+        flax_init_(self.weight)
+
+    def forward(self, x, members=None):
+        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        if x.dim() == 2:  # the same input for every member
+            x = x.expand(weight.shape[0], *x.shape)
+        return torch.baddbmm(bias, x, weight)
+
+
+class EnsembleMLP(nn.Module):
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+
+    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
+
+    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
+        super().__init__()
+        dims = [in_dim] + [hidden_dim] * num_layers
+        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norm_scales = nn.ParameterList(
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.norm_biases = nn.ParameterList(
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
+
+    def forward(self, x, members=None):
+        for i, linear in enumerate(self.hidden):
+            x = linear(x, members)
+            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
+                scale, bias = self.norm_scales[i], self.norm_biases[i]
+                if members is not None:
+                    scale, bias = scale[members], bias[members]
+                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
+            x = F.relu(x)
+        return self.out(x, members)
+
+
+class VectorizedQNetwork(nn.Module):
+    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
+        super().__init__()
+        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
+
+    def forward(self, obs, actions, members=None):
+        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.mean = nn.Linear(hidden_dim, action_dim)
+        self.log_std = nn.Linear(hidden_dim, action_dim)
+        for head in (self.mean, self.log_std):
+            flax_init_(head.weight.T, head.bias)
+
+    def forward(self, obs):
+        features = self.trunk(obs)
+        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs, generator=None):
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
+        pre_tanh = mean + log_std.exp() * noise
+        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
+        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
+
+    def deterministic(self, obs):
+        return torch.tanh(self(obs)[0])
+
+
+# [shared:networks] end
+
+
+# [shared:rnd] begin
+class RND(nn.Module):
+    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
+        super().__init__()
+        self.coef = coef
+        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
+        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
+
+    def error(self, obs, actions):
+        x = torch.cat([obs, actions], -1)
+        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
+
+    @torch.no_grad()
+    def bonus(self, obs, actions):
+        return self.coef * self.error(obs, actions)
+
+
+# [shared:rnd] end
+
+
+# [shared:reward-model] begin
+class RewardModel(nn.Module):
+    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.net = EnsembleMLP(2, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=False)
+
+    def forward(self, obs, actions):
+        reward, mask_logit = self.net(torch.cat([obs, actions], -1)).squeeze(-1)
+        return reward, mask_logit
+
+    @torch.no_grad()
+    def predict(self, obs, actions):
+        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        reward, mask_logit = self(obs, actions)
+        return reward, torch.sigmoid(mask_logit)
+
+
+def update_reward_model(reward_model, optimizer, online, num_slices):
+    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
+        reward, mask_logit = reward_model(obs, actions)
+        reward_loss = F.mse_loss(reward, rewards)
+        mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
+        optimizer.zero_grad(set_to_none=True)
+        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        optimizer.step()
+    return reward_loss.detach(), mask_loss.detach()
+
+
+# [shared:reward-model] end
+
+
+# [shared:rlpd-agent] begin
+class RLPDAgent(nn.Module):
+    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
+        super().__init__()
+        self.actor = Actor(obs_dim, action_dim, hidden_dim)
+        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
+
+    def make_optimizers(self, args):
+        # fused Adam: one kernel for all parameters (1.28x -> 1.07x of the JAX update time on CPU, shared/PERF.md)
+        return {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
+            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
+        }
+
+
+def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+    with torch.no_grad():
+        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
+        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
+        if backup_entropy:
+            next_q = next_q - alpha * next_log_probs
+        target_q = batch.rewards + gamma * batch.masks * next_q
+    q = critic(batch.observations, batch.actions)
+    return (q - target_q).pow(2).mean(), q.mean()
+
+
+def actor_loss_fn(actor, critic, obs, alpha):
+    actions, log_probs = actor.sample(obs)
+    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
+    return (alpha * log_probs - q).mean(), -log_probs.mean()
+
+
+def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
+    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
+    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
+    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    critic_loss, actor_loss = loss_fns
+    alpha = log_alpha.exp().detach()
+    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+        next_actions, next_log_probs = actor.sample(batch.next_observations)
+    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
+    size = args.batch_size
+    for i in range(args.utd_ratio):
+        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
+        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
+        qf_loss, q_values = critic_loss(
+            critic,
+            critic_target,
+            minibatch,
+            next_actions[i * size : (i + 1) * size],
+            next_log_probs[i * size : (i + 1) * size],
+            members,
+            alpha,
+            args.gamma,
+            args.backup_entropy,
+        )
+        optimizers["critic"].zero_grad(set_to_none=True)
+        qf_loss.backward()
+        optimizers["critic"].step()
+        with torch.no_grad():
+            torch._foreach_lerp_(target_params, critic_params, args.tau)
+    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
+    optimizers["actor"].zero_grad(set_to_none=True)
+    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
+    optimizers["actor"].step()
+    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
+    optimizers["alpha"].zero_grad(set_to_none=True)
+    alpha_loss.backward()
+    optimizers["alpha"].step()
+    return {
+        "qf_loss": qf_loss.detach(),
+        "q_values": q_values.detach(),
+        "actor_loss": policy_loss.detach(),
+        "alpha_loss": alpha_loss.detach(),
+        "entropy": entropy.detach(),
+        "alpha": alpha,
+    }
+
+
+def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
+    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
+    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
+    if relabel_type == "gt":
+        rewards, masks = offline.rewards, offline.masks
+    else:
+        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
+        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
+    if use_rnd:
+        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
+    return offline._replace(rewards=rewards, masks=masks)
+
+
+def interleave(offline, online, num_minibatches):
+    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    if offline is None:
+        return online
+    return Batch(
+        *(
+            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
+                -1, *a.shape[1:]
+            )
+            for a, b in zip(offline, online)
+        )
+    )
+
+
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:evaluate] begin
+@torch.no_grad()
+def evaluate(task, env, policy, num_episodes, seed):
+    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes."""
+    returns, lengths, successes = [], [], []
+    for episode in range(num_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, episode_return, length, success = False, 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, length))
+            episode_return, length = episode_return + float(reward), length + 1
+            success = success or episode_success(task, info)
+            done = terminated or truncated
+        returns.append(episode_return), lengths.append(length), successes.append(float(success))
+    return np.array(returns), np.array(lengths), np.array(successes)
+
+
+# [shared:evaluate] end
+
+
+# [shared:checkpoint] begin
+RESUME_MAY_DIFFER = {
+    "resume",
+    "total_timesteps",
+    "checkpoint_frequency",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+    "capture_video",
+    "save_model",
+    "compile",
+    "cuda",
+}
+
+
+def save_checkpoint(path, state):
+    """Write atomically, so a run killed while saving keeps its previous checkpoint."""
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
+
+
+def load_checkpoint(path, args):
+    """Load a checkpoint made by this script and refuse it if it was made with other settings."""
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+        saved = checkpoint["args"]
+    except Exception as error:
+        fail(f"cannot read checkpoint {path}: {error}")
+    for field, value in vars(args).items():
+        if field not in RESUME_MAY_DIFFER and saved.get(field) != value:
+            fail(
+                f"checkpoint {path} was made with {field}={saved.get(field)!r}, this run has {field}={value!r}; "
+                "resume with the original run's flags"
+            )
+    return checkpoint
+
+
+def load_skills(path, modules, expected):
+    """Load a skills.pt into `modules`, refusing one made for another maze or with other shaping settings."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(f"cannot read skill checkpoint {path}: {error}")
+    for field, value in expected.items():
+        if saved["settings"].get(field) != value:
+            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
+            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
+    modules.load_state_dict(saved["skills"])
+
+
+def skill_maze(task):
+    """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
+    return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
+
+
+# [shared:checkpoint] end
+
+
+# [shared:segments] begin
+def segment_starts(episode_ends, horizon):
+    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+
+
+def segment_returns(dataset, starts, horizon, gamma):
+    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    index = starts[:, None] + np.arange(horizon)
+    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
+    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+
+
+@torch.no_grad()
+def run_skill(env, act, obs, skill, task, horizon, gamma, device):
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
+    sum_k gamma^k r_k of the executed steps."""
+    reward, positions = 0.0, []
+    for k in range(horizon):
+        positions.append(obs[:2])
+        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
+        obs, env_reward, terminated, truncated, info = env.step(action)
+        reward += gamma**k * training_reward(task, env_reward)
+        if terminated or truncated:
+            break
+    return obs, reward, terminated, truncated, info, k + 1, positions
+
+
+# [shared:segments] end
+
+
+# ALGO LOGIC: HILP networks
+class LayerNormMLP(nn.Module):
+    """HILP's MLP: (Dense -> GELU -> LayerNorm) x 3, then Dense; Flax initialisation and LayerNorm eps."""
+
+    def __init__(self, in_dim, hidden_dim, out_dim, num_layers=3):
+        super().__init__()
+        layers, dim = [], in_dim
+        for _ in range(num_layers):
+            layers += [nn.Linear(dim, hidden_dim), nn.GELU(approximate="tanh"), nn.LayerNorm(hidden_dim, eps=1e-6)]
+            dim = hidden_dim
+        layers.append(nn.Linear(dim, out_dim))
+        for layer in layers:
+            if isinstance(layer, nn.Linear):
+                flax_init_(layer.weight.T, layer.bias)
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, *inputs):
+        return self.net(torch.cat(inputs, -1))
+
+
+class HILP(nn.Module):
+    """Two Hilbert representations phi_1,2 (and targets), the skill value V(s,z), twin skill critics Q(s,z,a) (and
+    targets), and the skill actor pi(a|s,z): ReLU MLP, small-init mean head, state-independent log-std in [-5, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim):
+        super().__init__()
+        self.phi = nn.ModuleList(LayerNormMLP(obs_dim, hidden_dim, skill_dim) for _ in range(2))
+        self.skill_value = LayerNormMLP(obs_dim + skill_dim, hidden_dim, 1)
+        self.skill_critics = nn.ModuleList(LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2))
+        self.phi_target, self.skill_critics_target = copy.deepcopy(self.phi), copy.deepcopy(self.skill_critics)
+        self.phi_target.requires_grad_(False), self.skill_critics_target.requires_grad_(False)
+        self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
+        self.actor_mean = nn.Linear(hidden_dim, action_dim)
+        flax_init_(self.actor_mean.weight.T, self.actor_mean.bias)
+        self.actor_mean.weight.data.mul_(0.1)  # flax variance_scaling(0.01) = xavier bound x 0.1
+        self.actor_log_std = nn.Parameter(torch.zeros(action_dim))
+
+    @staticmethod
+    def values(phis, obs, goals):
+        """V_i(s, g) = -||phi_i(s) - phi_i(g)||, one row per phi."""
+        return torch.stack([-(phi(obs) - phi(goals)).pow(2).sum(-1).clamp(min=1e-6).sqrt() for phi in phis])
+
+    def represent(self, obs):
+        return self.phi[0](obs)
+
+    def actor(self, obs, skill):
+        return self.actor_mean(self.actor_trunk(torch.cat([obs, skill], -1))), self.actor_log_std.clamp(-5.0, 2.0)
+
+    def act(self, obs, skill, generator=None):
+        """A low-level action: a sample of the skill actor clipped to [-1, 1] (also at evaluation, as the reference)."""
+        mean, log_std = self.actor(obs, skill)
+        return (mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)).clamp(-1.0, 1.0)
+
+
+# ALGO LOGIC: algorithm functions
+def expectile_loss(advantage, difference, expectile):
+    """Asymmetric L2: weight `expectile` where the advantage is >= 0, 1 - expectile elsewhere (IQL)."""
+    return torch.where(advantage >= 0, expectile, 1 - expectile) * difference.pow(2)
+
+
+def last_index_of_episode(episode_ends):
+    """For every transition, the index of the last transition of its episode."""
+    last = np.flatnonzero(episode_ends)
+    return last[np.searchsorted(last, np.arange(len(episode_ends)))]
+
+
+def sample_goals(index, last_index, p_trajgoal, gamma, size):
+    """HILP's goals: with p_trajgoal the state at t + Geometric(1 - gamma) offset (capped at the episode's last state),
+    else a uniformly random dataset state; success where the goal is the current state."""
+    offset = torch.ceil(torch.log(1 - torch.rand(len(index))) / np.log(gamma)).long()
+    trajectory_goal = torch.minimum(index + offset, last_index[index])
+    random_goal = torch.randint(0, size, (len(index),))
+    goal = torch.where(torch.rand(len(index)) < p_trajgoal, trajectory_goal, random_goal)
+    return goal, (goal == index).float()
+
+
+def random_skills(count, skill_dim, device):
+    """Uniformly random unit directions in R^skill_dim."""
+    skills = torch.randn(count, skill_dim, device=device)
+    return skills / skills.norm(dim=-1, keepdim=True)
+
+
+def hilp_losses(hilp, batch, goals, success, skills, args):
+    """The four HILP losses (hilp.py): goal-conditioned value (phi), skill value, skill critics, AWR skill actor."""
+    obs, actions, next_obs = batch.observations, batch.actions, batch.next_observations
+    rewards, masks = success - 1.0, 1.0 - success  # -1 per step, 0 at the goal, which ends the goal's episode
+    with torch.no_grad():
+        next_v = hilp.values(hilp.phi_target, next_obs, goals)
+        advantage = rewards + args.hilp_gamma * masks * next_v.min(0).values - hilp.values(hilp.phi_target, obs, goals).mean(0)
+        targets = rewards + args.hilp_gamma * masks * next_v  # one TD target per phi
+    value_loss = expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile).mean(1).sum()
+
+    with torch.no_grad():  # the skill reward: progress of phi along the skill direction
+        skill_reward = ((hilp.represent(next_obs) - hilp.represent(obs)) * skills).sum(-1)
+        target_q = (
+            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target]).min(0).values.squeeze(-1)
+        )
+        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
+    skill_v = hilp.skill_value(obs, skills).squeeze(-1)
+    skill_value_loss = expectile_loss(target_q - skill_v, target_q - skill_v, args.skill_expectile).mean()
+    q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
+    skill_critic_loss = (q - critic_target).pow(2).mean(1).sum()
+
+    weights = torch.exp(args.awr_temperature * (target_q - skill_v.detach())).clamp(max=100.0)
+    mean, log_std = hilp.actor(obs, skills)
+    log_prob = (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+    actor_loss = -(weights * log_prob).mean()
+    losses = {"hilp_value_loss": value_loss, "skill_value_loss": skill_value_loss, "skill_critic_loss": skill_critic_loss,
+              "skill_actor_loss": actor_loss}  # fmt: skip
+    return value_loss + skill_value_loss + skill_critic_loss + actor_loss, losses
+
+
+def hilp_settings(args, task, obs_dim, action_dim):
+    """What shapes the HILP skills; a skills.pt made with other values is refused."""
+    return dict(skill_maze=skill_maze(task), obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim,
+                hilp_hidden_dim=args.hilp_hidden_dim)  # fmt: skip
+
+
+def pretrain_hilp(hilp, dataset, args, writer, device):
+    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions."""
+    optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
+    buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
+    buffer.extend(observations=dataset.observations, actions=np.clip(dataset.actions, -1, 1), rewards=dataset.rewards,
+                  masks=1.0 - dataset.terminals, next_observations=dataset.next_observations)  # fmt: skip
+    last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
+    all_observations = buffer.storage["observations"]
+    fixed_skills = random_skills(args.hilp_batch_size, args.skill_dim, device) if args.hilp_fixed_skills else None
+    targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
+    step_start = time.time()
+    for offline_step in range(1, args.offline_steps + 1):
+        index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
+        goal_index, success = sample_goals(index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size)
+        batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
+        # the correct HILP resamples the skills every batch; the fork SUPE used reused one batch (hilp_fixed_skills)
+        skills = fixed_skills if fixed_skills is not None else random_skills(args.hilp_batch_size, args.skill_dim, device)
+        loss, losses = hilp_losses(hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        with torch.no_grad():  # HILP updates its targets from the pre-step parameters
+            for target, online in targets:
+                torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), args.hilp_tau)
+        optimizer.step()
+        if offline_step % args.hilp_log_frequency == 0 or offline_step == args.offline_steps:
+            step_time = (time.time() - step_start) / (offline_step % args.hilp_log_frequency or args.hilp_log_frequency)
+            for name, value in losses.items():
+                if not np.isfinite(value.item()):
+                    fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
+                writer.add_scalar(f"offline/{name}", value.item(), offline_step)
+            writer.add_scalar("offline/step_time", step_time, offline_step)
+            eta = (args.offline_steps - offline_step) * step_time / 3600
+            print(
+                f"offline step {offline_step}/{args.offline_steps}  value {losses['hilp_value_loss'].item():.3f}  "
+                f"actor {losses['skill_actor_loss'].item():.3f}  {step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
+                flush=True,
+            )
+            step_start = time.time()
+
+
+def unit_skill(raw):
+    """Normalise to a unit direction; the zero vector stays zero instead of becoming NaN."""
+    return raw / raw.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+
+
+@torch.no_grad()
+def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536):
+    """Every allowed segment -> one high-level transition (s_t, tanh(unit(phi(s_t+H) - phi(s_t))), reward, mask, s_t+H)."""
+    labels = []
+    for begin in range(0, len(starts), chunk):
+        start = starts[begin : begin + chunk]
+        obs = torch.as_tensor(dataset.observations[start], device=device)
+        later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
+        labels.append(torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy())
+    rewards, masks = segment_returns(dataset, starts, horizon, gamma)
+    return dict(observations=dataset.observations[starts], actions=np.concatenate(labels), rewards=rewards, masks=masks,
+                next_observations=dataset.next_observations[starts + horizon - 1])  # fmt: skip
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    task = resolve_task(args)
+    gym.register_envs(gymnasium_robotics)
+    if not 0.0 <= args.offline_ratio <= 1.0:
+        fail(f"--offline-ratio must lie in [0, 1], got {args.offline_ratio}")
+    if task.max_episode_steps % args.skill_horizon:
+        fail(
+            f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
+        )
+
+    # TRY NOT TO MODIFY: seeding
+    # [shared:seeding] begin
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    # [shared:seeding] end
+
+    env = make_env(task)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    if args.target_entropy is None:
+        args.target_entropy = -args.skill_dim / 2
+    checkpoint = load_checkpoint(args.resume, args) if args.resume else None
+    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    eval_env = make_env(
+        task,
+        eval_env=True,
+        video_folder=f"videos/{run_name}" if args.capture_video else None,
+        episodes_per_video=args.eval_episodes,
+    )
+
+    # TRY NOT TO MODIFY: tracking
+    # [shared:tracking] begin
+    if args.track:
+        import wandb
+
+        wandb.init(
+            project=args.wandb_project_name,
+            entity=args.wandb_entity,
+            sync_tensorboard=True,
+            config=vars(args),
+            name=run_name,
+            save_code=True,
+            resume="allow",
+        )
+    start_step = checkpoint["global_step"] if checkpoint else 0
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
+    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
+    writer.add_text(
+        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
+    )
+    print(f"device: {device}, run: runs/{run_name}")
+    # [shared:tracking] end
+
+    # ALGO LOGIC: offline phase, the HILP skills
+    dataset, starts = None, None
+    if args.offline_ratio > 0 or not (checkpoint or args.skill_checkpoint):
+        dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
+        dataset = dataset._replace(rewards=training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
+        starts = segment_starts(dataset.episode_ends, args.skill_horizon)
+    hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
+    expected = hilp_settings(args, task, obs_dim, action_dim)
+    if checkpoint:
+        hilp.load_state_dict(checkpoint["hilp"])
+    elif args.skill_checkpoint:
+        load_skills(args.skill_checkpoint, hilp, expected)
+        print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
+    else:
+        pretrain_hilp(hilp, dataset, args, writer, device)
+        skills_path = f"runs/{run_name}/skills.pt"
+        torch.save({"settings": expected, "args": vars(args), "skills": hilp.state_dict()}, skills_path)
+        print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")
+    hilp.requires_grad_(False)
+
+    # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
+    offline_buffer, dataset_min_reward = None, 0.0
+    if args.offline_ratio > 0:
+        segments = relabel_segments(dataset, starts, hilp, args.skill_horizon, args.gamma, device)
+        offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
+        offline_buffer.extend(**segments)
+        dataset_min_reward = float(segments["rewards"].min())  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+    del dataset
+    online_buffer = ReplayBuffer(obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device)
+
+    # ALGO LOGIC: the online high-level agent over tanh-squashed skills
+    agent = RLPDAgent(obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
+    rnd = RND(obs_dim, args.skill_dim, args.hidden_dim, args.rnd_coef).to(device)
+    reward_model = RewardModel(obs_dim, args.skill_dim, args.hidden_dim).to(device)
+    optimizers = {
+        **agent.make_optimizers(args),
+        "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
+        "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
+    }
+    critic_loss, actor_loss = compile_loss_fns(args.compile)
+    reward_model_used = offline_buffer is not None and args.offline_relabel_type != "gt"  # else the reference trains it unused
+    offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    online_per_minibatch = args.batch_size - offline_per_minibatch
+    free_cells = (
+        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+    )
+    visited_cells = set()
+    horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
+
+    episode_index, first_goal_step, last_eval_success, online, losses = 0, None, float("nan"), None, {}
+    if checkpoint:
+        agent.load_state_dict(checkpoint["agent"])
+        rnd.load_state_dict(checkpoint["rnd"])
+        reward_model.load_state_dict(checkpoint["reward_model"])
+        for name, optimizer in optimizers.items():
+            optimizer.load_state_dict(checkpoint["optimizers"][name])
+        online_buffer.load_state_dict(checkpoint["online_buffer"])
+        torch.set_rng_state(checkpoint["torch_rng"])
+        np.random.set_state(checkpoint["numpy_rng"])
+        episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
+        last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
+        print(f"resumed {args.resume} at env step {start_step}")
+
+    def checkpoint_state(step):
+        return {
+            "args": vars(args),
+            "run_name": run_name,
+            "global_step": step,
+            "episode_index": episode_index,
+            "agent": agent.state_dict(),
+            "rnd": rnd.state_dict(),
+            "reward_model": reward_model.state_dict(),
+            "hilp": hilp.state_dict(),
+            "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
+            "online_buffer": online_buffer.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "numpy_rng": np.random.get_state(),
+            "first_goal_step": first_goal_step,
+            "last_eval_success": last_eval_success,
+            "visited_cells": sorted(visited_cells),
+        }
+
+    eval_generator, eval_skill = torch.Generator(device=device), [None]
+
+    def policy(obs, step_in_episode):  # deterministic high level every H steps, sampled skill actor (as the reference)
+        obs = torch.as_tensor(obs, device=device)[None]
+        if step_in_episode % horizon == 0:
+            eval_skill[0] = unit_skill(torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound)))
+        return hilp.act(obs, eval_skill[0], eval_generator)[0].cpu().numpy()
+
+    # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
+    start_time, last_print, needs_reset, global_step = time.time(), time.time(), True, start_step
+    next_eval = -(-start_step // args.eval_frequency) * args.eval_frequency
+    next_checkpoint = (
+        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+    )
+    while True:
+        if global_step >= next_eval or global_step >= args.total_timesteps:
+            eval_generator.manual_seed(args.seed + 100_000 + global_step)
+            returns, lengths, successes = evaluate(
+                task, eval_env, policy, args.eval_episodes, args.seed + 100_000 + global_step
+            )
+            last_eval_success = successes.mean()
+            writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
+            writer.add_scalar("eval/episodic_length", lengths.mean(), global_step)
+            writer.add_scalar("eval/success_rate", last_eval_success, global_step)
+            if free_cells:
+                writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
+            while next_eval <= global_step:
+                next_eval += args.eval_frequency
+        if global_step >= args.total_timesteps:
+            break
+        if needs_reset:
+            if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
+                save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+                next_checkpoint += args.checkpoint_frequency
+            obs, _ = env.reset(seed=args.seed + episode_index)  # seeded per episode: a resumed run replays the same episodes
+            episode_index, needs_reset = episode_index + 1, False
+
+        obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
+        with torch.no_grad():
+            if global_step < args.learning_starts:  # warm-up: uniformly random high-level actions
+                action = (torch.rand(1, args.skill_dim, device=device) * 2 - 1).clamp(-tanh_bound, tanh_bound)
+            else:
+                action = agent.actor.sample(obs_tensor)[0].clamp(-tanh_bound, tanh_bound)
+        # the meta-step: the unit skill arctanh(a) / ||arctanh(a)|| held for H steps of the skill actor
+        next_obs, reward, terminated, truncated, info, steps, positions = run_skill(
+            env, hilp.act, obs, unit_skill(torch.atanh(action)), task, horizon, args.gamma, device
+        )
+        # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
+        online_buffer.add(obs, action[0], reward, 1.0 - float(terminated), next_obs)
+        newest = (obs_tensor, action)
+        global_step += steps
+        for position in positions if free_cells else ():
+            visited_cells.add(tuple(int(v[0]) for v in maze_cell_of(task, position)))
+        if episode_success(task, info) and first_goal_step is None:
+            first_goal_step = global_step
+            writer.add_scalar("charts/first_goal_env_step", first_goal_step, global_step)
+        obs = next_obs
+        if terminated or truncated:
+            writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
+            writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
+            writer.add_scalar("charts/episodic_success", float(episode_success(task, info)), global_step)
+            needs_reset = True
+
+        # ALGO LOGIC: training, `updates_per_step` update calls per high-level step
+        if step_before >= args.learning_starts:
+            for _ in range(args.updates_per_step):
+                online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
+                offline = None
+                if offline_buffer is not None:  # SUPE: the prior data used a second time, labelled optimistically
+                    offline = label_offline_batch(
+                        offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
+                        args.offline_relabel_type,
+                        dataset_min_reward,
+                        reward_model,
+                        rnd,
+                        args.rnd_offline,
+                    )
+                online_rewards = (
+                    online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+                )
+                batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
+                losses = rlpd_update(agent, optimizers, batch, args, (critic_loss, actor_loss))
+        if step_before >= args.rm_learning_starts and online is not None and reward_model_used:
+            losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
+                reward_model, optimizers["reward_model"], online, args.utd_ratio
+            )
+        if step_before >= args.rnd_learning_starts:  # RND trains on the single newest high-level transition
+            rnd_loss = rnd.error(*newest).mean()
+            optimizers["rnd"].zero_grad(set_to_none=True)
+            rnd_loss.backward()
+            optimizers["rnd"].step()
+            losses["rnd_loss"] = rnd_loss.detach()
+
+        if global_step // 100 > step_before // 100:  # every 100 env steps
+            if step_before >= args.learning_starts:
+                for name, value in losses.items():
+                    value = value.item()
+                    if not np.isfinite(value):
+                        save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step))
+                        fail(
+                            f"losses/{name} is {value} at env step {global_step}; "
+                            f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
+                        )
+                    writer.add_scalar(f"losses/{name}", value, global_step)
+            writer.add_scalar("charts/SPS", (global_step - start_step) / (time.time() - start_time), global_step)
+        if global_step // 1000 > step_before // 1000:  # the ETA uses the speed of the last 1000 steps
+            recent_sps, last_print = 1000 / (time.time() - last_print), time.time()
+            eta = (args.total_timesteps - global_step) / recent_sps
+            print(
+                f"step {global_step}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
+                f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
+                flush=True,
+            )
+
+    if args.save_model:
+        model_path = f"runs/{run_name}/{args.exp_name}.pt"
+        model = {
+            "agent": agent.state_dict(),
+            "hilp": hilp.state_dict(),
+            "rnd": rnd.state_dict(),
+            "reward_model": reward_model.state_dict(),
+        }
+        torch.save({"args": vars(args), **model}, model_path)
+        print(f"model saved to {model_path}")
+    print(f"done: final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}")
+    env.close()
+    eval_env.close()
+    writer.close()
