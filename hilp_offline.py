@@ -1151,19 +1151,21 @@ if __name__ == "__main__":
     # [shared:tracking] end
 
     # ALGO LOGIC: offline phase, the HILP skills
+    hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
+    expected = hilp_settings(args, task, obs_dim, action_dim)
+    pretrain = not (checkpoint or args.skill_checkpoint)
+    if checkpoint:
+        hilp.load_state_dict(checkpoint["hilp"])
+    elif args.skill_checkpoint:  # checked before the dataset loads, so a wrong checkpoint fails at once
+        load_skills(args.skill_checkpoint, hilp, expected)
+        print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     dataset, starts = None, None
-    if args.offline_ratio > 0 or not (checkpoint or args.skill_checkpoint):
+    if args.offline_ratio > 0 or pretrain:
         dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
         dataset = dataset._replace(rewards=training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
-    hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
-    expected = hilp_settings(args, task, obs_dim, action_dim)
-    if checkpoint:
-        hilp.load_state_dict(checkpoint["hilp"])
-    elif args.skill_checkpoint:
-        load_skills(args.skill_checkpoint, hilp, expected)
-        print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
-    else:
+        print(f"{len(starts):,} segments of {args.skill_horizon} steps")
+    if pretrain:
         pretrain_hilp(hilp, dataset, args, writer, device)
         skills_path = f"runs/{run_name}/skills.pt"
         torch.save({"settings": expected, "args": vars(args), "skills": hilp.state_dict()}, skills_path)

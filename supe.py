@@ -1124,18 +1124,21 @@ if __name__ == "__main__":
     # [shared:tracking] end
 
     # ALGO LOGIC: offline phase, the skills
-    dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
-    dataset = dataset._replace(rewards=training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
-    starts = segment_starts(dataset.episode_ends, args.skill_horizon)
-    print(f"{len(starts):,} segments of {args.skill_horizon} steps")
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(device)
     expected = skill_settings(args, task, obs_dim, action_dim)
+    pretrain = not (checkpoint or args.skill_checkpoint)
     if checkpoint:
         vae.load_state_dict(checkpoint["vae"])
-    elif args.skill_checkpoint:
+    elif args.skill_checkpoint:  # checked before the dataset loads, so a wrong checkpoint fails at once
         load_skills(args.skill_checkpoint, vae, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
-    else:
+    dataset, starts = None, None
+    if args.offline_ratio > 0 or pretrain:
+        dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
+        dataset = dataset._replace(rewards=training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
+        starts = segment_starts(dataset.episode_ends, args.skill_horizon)
+        print(f"{len(starts):,} segments of {args.skill_horizon} steps")
+    if pretrain:
         pretrain_skills(vae, dataset, starts, args, writer, device)
         skills_path = f"runs/{run_name}/skills.pt"
         torch.save({"settings": expected, "args": vars(args), "skills": vae.state_dict()}, skills_path)

@@ -1,0 +1,112 @@
+"""hilp_offline.py: HILP pretraining then the online high-level agent, end to end on the tiny maze, and unit tests of
+the goal sampler, the value-loss conventions, the skill reward, the relabelled direction and the zero-vector guard."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import import_script, only_run, read_scalars, run_script
+
+hilp_offline = import_script("hilp_offline")
+TINY = ["--offline-steps", 40, "--hilp-log-frequency", 20, "--hilp-batch-size", 64, "--hilp-hidden-dim", 16,
+        "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 2,
+        "--updates-per-step", 2, "--num-qs", 4, "--eval-frequency", 200, "--eval-episodes", 1,
+        "--rnd-learning-starts", 150, "--rm-learning-starts", 150]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def hilp_run(datasets, tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("hilp")
+    run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, cwd=cwd)
+    return only_run(cwd)
+
+
+def test_runs_end_to_end(hilp_run):
+    scalars = read_scalars(hilp_run)
+    for tag in ("offline/hilp_value_loss", "offline/skill_value_loss", "offline/skill_critic_loss", "offline/skill_actor_loss",
+                "offline/step_time", "charts/SPS", "charts/coverage", "eval/success_rate", "losses/qf_loss",
+                "losses/rm_mask_loss", "losses/rnd_loss"):  # fmt: skip
+        assert tag in scalars, tag
+    assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
+    assert (hilp_run / "skills.pt").exists()
+
+
+def test_online_with_hilp_skills_reuses_the_checkpoint(hilp_run, datasets, tmp_path):
+    # "Online w/ HILP Skills": no offline data online, so with pretrained skills no dataset is needed at all
+    result = run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", *TINY, "--offline-ratio", 0, "--no-rnd-offline",
+                        "--skill-checkpoint", hilp_run / "skills.pt", cwd=tmp_path)  # fmt: skip
+    assert "pretraining skipped" in result.stdout and "offline data" not in result.stdout
+    scalars = read_scalars(only_run(tmp_path))
+    assert "losses/qf_loss" in scalars and not any(tag.startswith(("offline/", "losses/rm_")) for tag in scalars)
+    refused = run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", *TINY, "--skill-dim", 8, "--skill-checkpoint",
+                         hilp_run / "skills.pt", cwd=tmp_path, check=False)  # fmt: skip
+    assert refused.returncode == 2 and "skill_dim=32" in refused.stderr and "Traceback" not in refused.stderr
+
+
+def test_goal_sampler():
+    ends = np.zeros(300, dtype=bool)
+    ends[[99, 199, 299]] = True
+    last = torch.as_tensor(hilp_offline.last_index_of_episode(ends))
+    assert last[0] == 99 and last[99] == 99 and last[100] == 199 and last[250] == 299
+    torch.manual_seed(0)
+    index = torch.full((20000,), 150)
+    goals, success = hilp_offline.sample_goals(index, last, p_trajgoal=0.625, gamma=0.99, size=300)
+    trajectory = (goals >= 150) & (goals <= 199)
+    assert (goals[~trajectory] >= 0).all() and (goals <= 299).all()
+    # 62.5% trajectory goals, plus the random goals that happen to land in 150..199 (37.5% x 50/300)
+    assert trajectory.float().mean().item() == pytest.approx(0.625 + 0.375 * 50 / 300, abs=0.015)
+    assert (goals == 199).float().mean().item() > 0.3  # offsets past the episode end are capped at its last state
+    offsets = (goals[trajectory] - 150).float()
+    assert 10 < offsets.mean().item() < 40  # geometric(0.01) capped at 49
+    assert success.mean().item() == pytest.approx((goals == 150).float().mean().item())
+    assert torch.equal(success, (goals == index).float())
+
+
+class Settings:
+    hilp_gamma, value_expectile, skill_expectile, awr_temperature = 0.99, 0.95, 0.9, 10.0
+
+
+def test_value_loss_conventions():
+    torch.manual_seed(0)
+    hilp = hilp_offline.HILP(3, 2, 16, 4)
+    obs = torch.randn(5, 3)
+    values = hilp.values(hilp.phi, obs, obs)
+    assert values.shape == (2, 5) and torch.allclose(values, torch.full_like(values, -(1e-6**0.5)))  # V(s, s) = 0
+    other = hilp.values(hilp.phi, obs, torch.randn(5, 3))
+    assert (other < 0).all()  # V = -distance <= 0, and the reward is -1 per step with 0 at the goal
+    assert hilp_offline.expectile_loss(torch.tensor(1.0), torch.tensor(2.0), 0.95).item() == pytest.approx(0.95 * 4)
+    assert hilp_offline.expectile_loss(torch.tensor(-1.0), torch.tensor(2.0), 0.95).item() == pytest.approx(0.05 * 4)
+    batch = hilp_offline.Batch(obs, torch.rand(5, 2) * 2 - 1, torch.zeros(5), torch.ones(5), torch.randn(5, 3))
+    skills = hilp_offline.random_skills(5, 4, "cpu")
+    _, losses = hilp_offline.hilp_losses(hilp, batch, obs, torch.ones(5), skills, Settings)
+    # goal = current state and success: reward 0 and mask 0, so the TD target is 0 and V(s, s) ~ 0 gives ~0 loss
+    assert losses["hilp_value_loss"].item() < 1e-5
+
+
+def test_skill_reward_and_directions():
+    torch.manual_seed(0)
+    hilp = hilp_offline.HILP(3, 2, 16, 4)
+    skills = hilp_offline.random_skills(1000, 4, "cpu")
+    torch.testing.assert_close(skills.norm(dim=-1), torch.ones(1000))
+    assert skills.mean(0).abs().max() < 0.1  # isotropic
+    zero = hilp_offline.unit_skill(torch.zeros(2, 4))
+    assert torch.equal(zero, torch.zeros(2, 4))  # the zero vector stays zero, no NaN
+    # relabelled segment: the label is tanh of the unit direction phi(s_t+H) - phi(s_t)
+    dataset = hilp_offline.Dataset(np.random.randn(8, 3).astype(np.float32), np.zeros((8, 2), np.float32),
+                                   -np.ones(8, np.float32), np.zeros(8, bool), np.random.randn(8, 3).astype(np.float32),
+                                   np.eye(8, dtype=bool)[7])  # fmt: skip
+    starts = hilp_offline.segment_starts(dataset.episode_ends, 4)
+    hl = hilp_offline.relabel_segments(dataset, starts, hilp, 4, 0.99, "cpu")
+    obs, later = torch.as_tensor(dataset.observations[2]), torch.as_tensor(dataset.next_observations[5])
+    direction = hilp.represent(later) - hilp.represent(obs)
+    np.testing.assert_allclose(hl["actions"][2], torch.tanh(direction / direction.norm()).detach().numpy(), atol=1e-6)
+    assert np.abs(hl["actions"]).max() <= np.tanh(1.0) + 1e-6
+    np.testing.assert_array_equal(hl["next_observations"][2], dataset.next_observations[5])
+    assert hl["rewards"][0] == pytest.approx(-(1 + 0.99 + 0.99**2 + 0.99**3))
+
+
+def test_fixed_skills_flag_reuses_one_batch(datasets, tmp_path):
+    run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
+               "--hilp-fixed-skills", "--total-timesteps", 0, cwd=tmp_path)  # fmt: skip
+    assert "offline/skill_actor_loss" in read_scalars(only_run(tmp_path))
