@@ -49,3 +49,94 @@ def test_planner_waypoints_follow_the_maze():
     assert planner.cell_of(planner.waypoint(start, goal)) == (1, 2)
     assert planner.cell_of(planner.waypoint(planner.centre_of((2, 3)), goal)) == (3, 3)
     np.testing.assert_allclose(planner.waypoint(planner.centre_of((3, 1)), goal), goal)  # the final leg: the goal itself
+
+
+def load_tool(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+TINY_EXPLORE = ("--total-timesteps 200 --learning-starts 100 --batch-size 16 --hidden-dim 16 --utd-ratio 1 --num-qs 2 "
+                "--eval-frequency 100 --eval-episodes 1 --offline-ratio 0 --no-rnd-offline")  # fmt: skip
+
+
+def test_runner_expands_skips_and_resumes(tmp_path):
+    runner = load_tool("benchmark")
+    out = tmp_path / "sweep"
+    base = ["--out", str(out), "--tasks", "pointmaze-tiny-v0", "--seeds", "1", "2", "--checkpoint-frequency", "100",
+            "--methods", "Online=explore_baseline.py", f"--extra={TINY_EXPLORE}"]  # fmt: skip
+    args = runner.tyro.cli(runner.Args, args=base)
+    runs = runner.expand(args)
+    assert [(r.method, r.task, r.seed) for r in runs] == [
+        ("Online", "pointmaze-tiny-v0", 1),
+        ("Online", "pointmaze-tiny-v0", 2),
+    ]
+    assert runs[0].argv[:5] == ["explore_baseline.py", "--env", "pointmaze-tiny-v0", "--seed", "1"]
+    assert "--checkpoint-frequency" in runs[0].argv and runs[0].state() == "pending"
+    command = [sys.executable, str(REPO / "tools" / "benchmark.py"), *base, "--workers", "2"]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert all(r.state() == "done" for r in runs) and (out / "Online" / "pointmaze-tiny-v0" / "seed1" / "command.txt").exists()
+    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
+    assert "2 runs, 2 done, 0 to run" in again.stdout
+    # an interrupted run: no `done` marker but a checkpoint -> the runner resumes it with --resume
+    (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "done").unlink()
+    assert runs[1].state() == "resumable"
+    subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert "--resume" in (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
+    assert runs[1].state() == "done"
+
+
+def test_runner_submits_through_submitit(tmp_path):
+    out = tmp_path / "sweep"
+    command = [sys.executable, str(REPO / "tools" / "benchmark.py"), "--out", str(out), "--tasks", "pointmaze-tiny-v0",
+               "--seeds", "3", "--methods", "Online=explore_baseline.py", f"--extra={TINY_EXPLORE}", "--slurm",
+               "--local-executor"]  # fmt: skip
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "submitted 1 runs" in result.stdout and (out / "Online" / "pointmaze-tiny-v0" / "seed3" / "done").exists()
+
+
+def write_fake_run(folder, successes, first_goal):
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(folder / "runs" / "fake"))
+    for index, value in enumerate(successes):
+        writer.add_scalar("eval/success_rate", value, index * 1000)
+    if first_goal is not None:
+        writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
+    writer.close()
+
+
+def test_report_on_a_fake_sweep(tmp_path):
+    report = load_tool("report")
+    sweep = tmp_path / "sweep"
+    # 7 evaluations (env steps 0..6000); Slow's third seed never reaches the goal: censored at 6000
+    curves = {"Fast": ([0, 0.5, 1, 1, 1, 1, 1.0], [1000, 1100, 1200]), "Slow": ([0, 0, 0, 0, 0, 0, 0.5], [5000, 5200, None])}
+    for task, shift in (("task-a", 0.0), ("task-b", -0.5)):
+        for method, (success, goals) in curves.items():
+            for seed, goal in enumerate(goals):
+                write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
+    subprocess.run([sys.executable, str(REPO / "tools" / "report.py"), "--sweep", str(sweep), "--out", str(tmp_path / "out"),
+                    "--bootstrap", "200"], check=True, capture_output=True)  # fmt: skip
+    table = (tmp_path / "out" / "first_goal.md").read_text()
+    assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
+    aggregate = (tmp_path / "out" / "aggregate.md").read_text()
+    assert "| Fast | 0.75 [" in aggregate and "| Slow | 0.25 [" in aggregate  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
+    assert (tmp_path / "out" / "task-a.png").stat().st_size > 1000
+    rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 * 3 * 7
+    assert report.iqm([0, 1, 2, 3, 4, 5, 6, 100]) == np.mean([2, 3, 4, 5])
+
+
+def test_stratified_bootstrap_resamples_within_tasks():
+    report = load_tool("report")
+    rng = np.random.default_rng(0)
+    point, low, high = report.stratified_bootstrap_iqm({"a": np.ones(5), "b": np.zeros(5)}, 200, rng)
+    assert point == 0.5 and low == 0.5 and high == 0.5  # each task keeps its 5 seeds: the pooled IQM cannot move
+    point, low, high = report.stratified_bootstrap_iqm({"a": np.array([0.0, 1.0, 0.5, 0.2])}, 500, rng)
+    assert low < point < high

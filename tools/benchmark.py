@@ -1,0 +1,145 @@
+"""Sweep runner: methods x tasks x seeds (x shared extra flags) -> one run folder each, executed by N local worker
+processes, or submitted as a SLURM job array through submitit. Finished runs are skipped and interrupted runs resume
+from their checkpoint, so the same command can be repeated until the sweep is complete.
+
+    python tools/benchmark.py --out runs/sweep --workers 2 --tasks pointmaze-medium-v2 --seeds 1 2 3 \
+        --methods "SUPE=supe.py" "ExPLORe=explore_baseline.py" \
+                  "Online=explore_baseline.py --offline-ratio 0 --no-rnd-offline" \
+        --extra="--dataset-id local/pointmaze/medium-planner-v0 --hidden-dim 64"
+    python tools/benchmark.py ... --slurm --slurm-partition gpu      # the same runs as a SLURM array
+
+Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command line (command.txt), its output (log.txt), its
+TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker.
+"""
+
+import glob
+import os
+import shlex
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List, Optional
+
+import tyro
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Args:
+    methods: List[str] = field(default_factory=lambda: ["SUPE=supe.py"])
+    """label=script [flags] per method"""
+    tasks: List[str] = field(default_factory=lambda: ["pointmaze-medium-v2"])
+    """--env values"""
+    seeds: List[int] = field(default_factory=lambda: [1, 2, 3])
+    """seeds of every method and task"""
+    extra: str = ""
+    """flags added to every run, the shared scaled-down configuration (write --extra="--flag value ...")"""
+    out: str = "runs/sweep"
+    """the sweep folder"""
+    workers: int = 1
+    """local runs at a time"""
+    threads_per_run: int = 1
+    """OMP_NUM_THREADS of each run"""
+    checkpoint_frequency: int = 10_000
+    """passed to every run, so interrupted runs resume"""
+    dry_run: bool = False
+    """print the runs and their state, run nothing"""
+    slurm: bool = False
+    """submit the pending runs as a SLURM job array with submitit instead of running them here"""
+    slurm_partition: Optional[str] = None
+    """the SLURM partition"""
+    slurm_timeout_min: int = 4320
+    """time limit of each array task"""
+    slurm_cpus_per_task: int = 4
+    """CPUs of each array task"""
+    slurm_gpus_per_task: int = 1
+    """GPUs of each array task"""
+    slurm_parallelism: int = 64
+    """array tasks running at once"""
+    local_executor: bool = False
+    """with --slurm: use submitit's LocalExecutor (tests and debugging) instead of SLURM"""
+
+
+@dataclass
+class Run:
+    method: str
+    task: str
+    seed: int
+    folder: str
+    argv: List[str]
+
+    def state(self):
+        if os.path.exists(os.path.join(self.folder, "done")):
+            return "done"
+        return "resumable" if self.checkpoint() else "pending"
+
+    def checkpoint(self):
+        found = sorted(glob.glob(os.path.join(self.folder, "runs", "*", "checkpoint.pt")))
+        return found[-1] if found else None
+
+
+def expand(args):
+    """Every method x task x seed, in a stable order."""
+    runs = []
+    for method in args.methods:
+        label, command = method.split("=", 1)
+        script, *flags = shlex.split(command)
+        for task in args.tasks:
+            for seed in args.seeds:
+                folder = os.path.join(args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}")
+                argv = [script, "--env", task, "--seed", str(seed), *flags, *shlex.split(args.extra),
+                        "--checkpoint-frequency", str(args.checkpoint_frequency)]  # fmt: skip
+                runs.append(Run(label, task, seed, folder, argv))
+    return runs
+
+
+def execute(run, threads_per_run=1):
+    """Run (or resume) one run in its folder; write `done` when it exits cleanly. Returns the exit code."""
+    os.makedirs(run.folder, exist_ok=True)
+    argv = [sys.executable, str(REPO / run.argv[0]), *run.argv[1:]]
+    checkpoint = run.checkpoint()
+    if checkpoint:
+        argv += ["--resume", os.path.abspath(checkpoint)]
+    Path(run.folder, "command.txt").write_text(shlex.join(argv) + "\n")
+    environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
+    with open(os.path.join(run.folder, "log.txt"), "a") as log:
+        code = subprocess.run(argv, cwd=run.folder, stdout=log, stderr=subprocess.STDOUT, env=environment).returncode
+    if code == 0:
+        Path(run.folder, "done").write_text("")
+    return code
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    runs = expand(args)
+    todo = [run for run in runs if run.state() != "done"]
+    for run in runs:
+        print(f"{run.state():9s} {run.folder}  {shlex.join(run.argv)}")
+    print(f"{len(runs)} runs, {len(runs) - len(todo)} done, {len(todo)} to run")
+    if args.dry_run or not todo:
+        sys.exit(0)
+    if args.slurm:
+        import submitit
+
+        if args.local_executor:
+            executor = submitit.LocalExecutor(folder=os.path.join(args.out, "submitit"))
+            executor.update_parameters(timeout_min=args.slurm_timeout_min)
+        else:
+            executor = submitit.AutoExecutor(folder=os.path.join(args.out, "submitit"))
+            executor.update_parameters(timeout_min=args.slurm_timeout_min, cpus_per_task=args.slurm_cpus_per_task,
+                                       gpus_per_node=args.slurm_gpus_per_task, slurm_partition=args.slurm_partition,
+                                       slurm_array_parallelism=args.slurm_parallelism)  # fmt: skip
+        jobs = executor.map_array(execute, todo, [args.threads_per_run] * len(todo))
+        print(f"submitted {len(jobs)} runs: {', '.join(str(job.job_id) for job in jobs[:5])}{' ...' if len(jobs) > 5 else ''}")
+        if args.local_executor:
+            codes = [job.result() for job in jobs]
+            sys.exit(max(codes))
+        sys.exit(0)
+    with ThreadPoolExecutor(args.workers) as pool:
+        codes = list(pool.map(lambda run: execute(run, args.threads_per_run), todo))
+    failed = [run.folder for run, code in zip(todo, codes) if code != 0]
+    print(f"{len(todo) - len(failed)} runs finished" + (f", {len(failed)} failed: {', '.join(failed)}" if failed else ""))
+    sys.exit(1 if failed else 0)
