@@ -369,7 +369,16 @@ def _flatten_minari(domain, dataset):
     return {key: np.concatenate(value) for key, value in parts.items()}
 
 
-def _read_d4rl_file(domain, path):
+def _step_counter_timeouts(terminals, max_episode_steps):
+    """d4rl.qlearning_dataset's fallback for files without `timeouts`: every max_episode_steps-th step of an episode."""
+    timeouts, episode_step = np.zeros(len(terminals), dtype=bool), 0
+    for i, terminal in enumerate(terminals):
+        timeouts[i] = episode_step == max_episode_steps - 1
+        episode_step = 0 if terminal or timeouts[i] else episode_step + 1
+    return timeouts
+
+
+def _read_d4rl_file(task, path):
     try:
         if path.endswith(".npz"):
             with np.load(path) as file:
@@ -385,9 +394,12 @@ def _read_d4rl_file(domain, path):
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
     obs = raw["observations"].astype(np.float32)
-    if domain == "kitchen" and obs.shape[-1] == 60:
+    if task.domain == "kitchen" and obs.shape[-1] == 60:
         obs = obs[:, :30]  # D4RL kitchen: drop the 30-dim goal block, as SUPE does
-    timeouts = raw.get("timeouts", np.zeros(len(obs), dtype=bool)).astype(bool)
+    if "timeouts" in raw:
+        timeouts = raw["timeouts"].astype(bool)
+    else:
+        timeouts = _step_counter_timeouts(raw["terminals"].astype(bool), task.max_episode_steps)
     if "next_observations" in raw:
         next_obs, keep = raw["next_observations"].astype(np.float32)[:, : obs.shape[1]], np.ones(len(obs), dtype=bool)
     else:  # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
@@ -412,7 +424,7 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None):
     if dataset_path is not None and not os.path.exists(dataset_path):
         fail(f"--dataset-path {dataset_path} does not exist")
     if dataset_path is not None and dataset_path.endswith((".hdf5", ".h5", ".npz")):
-        data, source = _read_d4rl_file(task.domain, dataset_path), dataset_path
+        data, source = _read_d4rl_file(task, dataset_path), dataset_path
     else:
         dataset_id = dataset_id or task.dataset_id
         if dataset_id is None and dataset_path is None:
@@ -1006,7 +1018,8 @@ def skill_settings(args, task, obs_dim, action_dim):
 def pretrain_skills(vae, dataset, starts, args, writer, device):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement."""
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
-    observations, actions = torch.as_tensor(dataset.observations), torch.as_tensor(np.clip(dataset.actions, -1, 1))
+    observations = torch.as_tensor(dataset.observations)
+    actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
     offsets, step_start = torch.arange(args.skill_horizon), time.time()
     for offline_step in range(1, args.offline_steps + 1):
         chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]

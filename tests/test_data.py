@@ -154,6 +154,12 @@ def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
         np.savez(tmp_path / "same.npz", **{key: file[key][()] for key in file})
     from_npz = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "same.npz"))
     np.testing.assert_array_equal(from_npz.observations, data.observations)
+    # without a `timeouts` key, qlearning_dataset's step counter (the task's episode length) finds the same boundaries
+    with h5py.File(datasets["hdf5"]) as file:
+        np.savez(tmp_path / "no_timeouts.npz", **{key: file[key][()] for key in file if key != "timeouts"})
+    counted = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))
+    np.testing.assert_array_equal(counted.observations, data.observations)
+    np.testing.assert_array_equal(counted.episode_ends, data.episode_ends)
 
 
 def test_unknown_env_lists_valid_names(tmp_path):
