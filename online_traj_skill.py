@@ -281,6 +281,11 @@ def episode_success(task, info):
     return bool(info["success"])
 
 
+def episode_seed(*keys):
+    """A reset seed that depends on every key (run seed, stream, episode...): seeds 1 and 2 share no episodes."""
+    return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
+
+
 def maze_cell_of(task, xy):
     """(row, col) of the maze cell holding each xy (gymnasium-robotics frame: centred, y up, rows down)."""
     scale = 4.0 if task.domain == "antmaze" else 1.0
@@ -763,10 +768,11 @@ def compile_loss_fns(enabled):
 # [shared:evaluate] begin
 @torch.no_grad()
 def evaluate(task, env, policy, num_episodes, seed):
-    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes."""
+    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes.
+    Episode i is reset with episode_seed(seed, i): every evaluation round passes its own `seed`."""
     returns, lengths, successes = [], [], []
     for episode in range(num_episodes):
-        obs, _ = env.reset(seed=seed + episode)
+        obs, _ = env.reset(seed=episode_seed(seed, episode))
         done, episode_return, length, success = False, 0.0, 0, False
         while not done:
             obs, reward, terminated, truncated, info = env.step(policy(obs, length))
@@ -1143,9 +1149,9 @@ if __name__ == "__main__":
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(args.seed + 100_000 + global_step)
+            eval_generator.manual_seed(episode_seed(args.seed, 2, global_step))  # the decoder's evaluation samples
             returns, lengths, successes = evaluate(
-                task, eval_env, policy, args.eval_episodes, args.seed + 100_000 + global_step
+                task, eval_env, policy, args.eval_episodes, episode_seed(args.seed, 1, global_step)
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
@@ -1161,7 +1167,8 @@ if __name__ == "__main__":
             if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
                 save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
                 next_checkpoint += args.checkpoint_frequency
-            obs, _ = env.reset(seed=args.seed + episode_index)  # seeded per episode: a resumed run replays the same episodes
+            # every training episode has its own seed: a resumed run replays the same episodes
+            obs, _ = env.reset(seed=episode_seed(args.seed, 0, episode_index))
             episode_index, needs_reset = episode_index + 1, False
 
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
