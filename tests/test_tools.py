@@ -77,6 +77,8 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     ]
     assert runs[0].argv[:5] == ["explore_baseline.py", "--env", "pointmaze-tiny-v0", "--seed", "1"]
     assert "--checkpoint-frequency" in runs[0].argv and runs[0].state() == "pending"
+    templated = runner.tyro.cli(runner.Args, args=[*base, "--methods", "S=supe.py --skill-checkpoint skills/{task}/{seed}.pt"])
+    assert "skills/pointmaze-tiny-v0/2.pt" in runner.expand(templated)[1].argv
     command = [sys.executable, str(REPO / "tools" / "benchmark.py"), *base, "--workers", "2"]
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr

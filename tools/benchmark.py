@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 @dataclass
 class Args:
     methods: List[str] = field(default_factory=lambda: ["SUPE=supe.py"])
-    """label=script [flags] per method"""
+    """label=script [flags] per method; {task} and {seed} in the flags are replaced per run"""
     tasks: List[str] = field(default_factory=lambda: ["pointmaze-medium-v2"])
     """--env values"""
     seeds: List[int] = field(default_factory=lambda: [1, 2, 3])
@@ -90,7 +90,8 @@ def expand(args):
         for task in args.tasks:
             for seed in args.seeds:
                 folder = os.path.join(args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}")
-                argv = [script, "--env", task, "--seed", str(seed), *flags, *shlex.split(args.extra),
+                flags_of_run = [flag.format(task=task, seed=seed) for flag in flags]
+                argv = [script, "--env", task, "--seed", str(seed), *flags_of_run, *shlex.split(args.extra),
                         "--checkpoint-frequency", str(args.checkpoint_frequency)]  # fmt: skip
                 runs.append(Run(label, task, seed, folder, argv))
     return runs

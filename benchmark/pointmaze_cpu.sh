@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2, the default goal)
+# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (every run under
+# ~20 min here, two at a time). Re-running resumes: finished runs are skipped, interrupted ones continue from their
+# checkpoints. Outputs docs/results/pointmaze_cpu_<maze>/ (curves, first-goal table, IQM, raw CSVs).
+#   MAZE=large TASKS="pointmaze-large-v2 pointmaze-large-v2-2" bash benchmark/pointmaze_cpu.sh   # SUPE's goals
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REPO=$PWD
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
+export OMP_NUM_THREADS=1
+MAZE=${MAZE:-medium}
+TASKS=${TASKS:-pointmaze-$MAZE-v2}
+SEEDS="1 2 3"
+OUT=$REPO/runs/pointmaze_cpu_$MAZE
+DATASET=local/pointmaze/$MAZE-planner-v0
+python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
+  python tools/make_maze_dataset.py --env pointmaze-$MAZE-v2 --num-steps 1000000 --dataset-id $DATASET
+# skills once per seed, shared by the two methods that use them (the paper's protocol) and by every goal of the maze
+for seed in $SEEDS; do
+  for family in supe hilp_offline; do
+    folder=$OUT/skills/$family/seed$seed
+    [ -f $folder/skills.pt ] && continue
+    mkdir -p $folder
+    if [ $family = supe ]; then flags="--offline-steps 20000 --vae-hidden-dim 64"; else
+      flags="--offline-steps 20000 --hilp-hidden-dim 128 --hilp-batch-size 256"; fi
+    (cd $folder && python $REPO/$family.py --env pointmaze-$MAZE-v2 --dataset-id $DATASET $flags --total-timesteps 0 \
+       --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt skills.pt)
+  done
+done
+# the shared configuration: 64-wide networks (HILP 128), 10 critics, batch 256, 2 critic steps per env step
+# (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill), 50k env steps
+COMMON="--dataset-id $DATASET --hidden-dim 64 --total-timesteps 50000 --eval-frequency 2500"
+SKILLS="--utd-ratio 2 --updates-per-step 4"
+VAE="--vae-hidden-dim 64 --skill-checkpoint $OUT/skills/supe/seed{seed}/skills.pt"
+HILP="--hilp-hidden-dim 128 --skill-checkpoint $OUT/skills/hilp_offline/seed{seed}/skills.pt"
+python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
+  "SUPE=supe.py $SKILLS $VAE" \
+  "Online w/ Traj. Skill=online_traj_skill.py $SKILLS $VAE" \
+  "HILP w/ Offline Data=hilp_offline.py $SKILLS $HILP" \
+  "Online w/ HILP Skills=hilp_offline.py $SKILLS $HILP --offline-ratio 0 --no-rnd-offline" \
+  "ExPLORe=explore_baseline.py --utd-ratio 2" \
+  "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
+python tools/report.py --sweep $OUT --out docs/results/pointmaze_cpu_$MAZE
