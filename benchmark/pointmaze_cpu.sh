@@ -13,13 +13,14 @@ MAZE=${MAZE:-medium}
 TASKS=${TASKS:-pointmaze-$MAZE-v2}
 SEEDS="1 2 3"
 OUT=$REPO/runs/pointmaze_cpu_$MAZE
+SKILLS_DIR=$REPO/runs/pointmaze_cpu_skills_$MAZE  # outside the sweep folder, which the report reads
 DATASET=local/pointmaze/$MAZE-planner-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   python tools/make_maze_dataset.py --env pointmaze-$MAZE-v2 --num-steps 1000000 --dataset-id $DATASET
 # skills once per seed, shared by the two methods that use them (the paper's protocol) and by every goal of the maze
 for seed in $SEEDS; do
   for family in supe hilp_offline; do
-    folder=$OUT/skills/$family/seed$seed
+    folder=$SKILLS_DIR/$family/seed$seed
     [ -f $folder/skills.pt ] && continue
     mkdir -p $folder
     if [ $family = supe ]; then flags="--offline-steps 20000 --vae-hidden-dim 64"; else
@@ -32,8 +33,8 @@ done
 # (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill), 50k env steps
 COMMON="--dataset-id $DATASET --hidden-dim 64 --total-timesteps 50000 --eval-frequency 2500"
 SKILLS="--utd-ratio 2 --updates-per-step 4"
-VAE="--vae-hidden-dim 64 --skill-checkpoint $OUT/skills/supe/seed{seed}/skills.pt"
-HILP="--hilp-hidden-dim 128 --skill-checkpoint $OUT/skills/hilp_offline/seed{seed}/skills.pt"
+VAE="--vae-hidden-dim 64 --skill-checkpoint $SKILLS_DIR/supe/seed{seed}/skills.pt"
+HILP="--hilp-hidden-dim 128 --skill-checkpoint $SKILLS_DIR/hilp_offline/seed{seed}/skills.pt"
 python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
   "SUPE=supe.py $SKILLS $VAE" \
   "Online w/ Traj. Skill=online_traj_skill.py $SKILLS $VAE" \
