@@ -64,7 +64,7 @@ class Args:
     eval_episodes: int = 10
     """number of deterministic evaluation episodes per evaluation"""
     checkpoint_frequency: int = 0
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: bool = False
@@ -906,7 +906,7 @@ if __name__ == "__main__":
             resume="allow",
         )
     start_step = checkpoint["global_step"] if checkpoint else 0
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if start_step > 0 else None)  # drop the killed tail
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
@@ -967,6 +967,7 @@ if __name__ == "__main__":
         return {
             "args": vars(args),
             "run_name": run_name,
+            "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
             "agent": agent.state_dict(),

@@ -68,7 +68,7 @@ class Args:
     eval_episodes: int = 10
     """number of deterministic evaluation episodes per evaluation"""
     checkpoint_frequency: int = 0
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: bool = False
@@ -1052,9 +1052,17 @@ def hilp_settings(args, task, obs_dim, action_dim):
                 hilp_hidden_dim=args.hilp_hidden_dim)  # fmt: skip
 
 
-def pretrain_hilp(hilp, dataset, args, writer, device):
-    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions."""
+def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
+    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions, logged to
+    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
     optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
+    first_step = 1
+    if resume:
+        hilp.load_state_dict(resume["skills"])
+        optimizer.load_state_dict(resume["skills_optimizer"])
+        torch.set_rng_state(resume["torch_rng"])
+        first_step = resume["offline_step"] + 1
+    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
     actions = np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)  # as the reference's D4RLDataset
     buffer.extend(observations=dataset.observations, actions=actions, rewards=dataset.rewards, masks=1.0 - dataset.terminals,
@@ -1062,9 +1070,11 @@ def pretrain_hilp(hilp, dataset, args, writer, device):
     last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
     all_observations = buffer.storage["observations"]
     fixed_skills = random_skills(args.hilp_batch_size, args.skill_dim, device) if args.hilp_fixed_skills else None
+    if fixed_skills is not None and resume:
+        fixed_skills = resume["fixed_skills"]
     targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
     step_start = time.time()
-    for offline_step in range(1, args.offline_steps + 1):
+    for offline_step in range(first_step, args.offline_steps + 1):
         index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
         goal_index, success = sample_goals(index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size)
         batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
@@ -1091,6 +1101,21 @@ def pretrain_hilp(hilp, dataset, args, writer, device):
                 flush=True,
             )
             step_start = time.time()
+        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
+            state = {"skills": hilp.state_dict(), "skills_optimizer": optimizer.state_dict(), "fixed_skills": fixed_skills}
+            state["torch_rng"] = torch.get_rng_state()
+            save_checkpoint(
+                f"runs/{run_name}/checkpoint.pt",
+                {
+                    "args": vars(args),
+                    "run_name": run_name,
+                    "phase": "offline",
+                    "global_step": 0,
+                    "offline_step": offline_step,
+                    **state,
+                },
+            )
+    writer.close()
 
 
 def unit_skill(raw):
@@ -1160,7 +1185,7 @@ if __name__ == "__main__":
             resume="allow",
         )
     start_step = checkpoint["global_step"] if checkpoint else 0
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if start_step > 0 else None)  # drop the killed tail
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
@@ -1172,6 +1197,9 @@ if __name__ == "__main__":
     # ALGO LOGIC: offline phase, the HILP skills
     hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
     expected = hilp_settings(args, task, obs_dim, action_dim)
+    # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
+    resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
+    checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
     pretrain = not (checkpoint or args.skill_checkpoint)
     if checkpoint:
         hilp.load_state_dict(checkpoint["hilp"])
@@ -1185,7 +1213,7 @@ if __name__ == "__main__":
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
     if pretrain:
-        pretrain_hilp(hilp, dataset, args, writer, device)
+        pretrain_hilp(hilp, dataset, args, run_name, device, resume_pretraining)
         skills_path = f"runs/{run_name}/skills.pt"
         torch.save({"settings": expected, "args": vars(args), "skills": hilp.state_dict()}, skills_path)
         print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")
@@ -1238,6 +1266,7 @@ if __name__ == "__main__":
         return {
             "args": vars(args),
             "run_name": run_name,
+            "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
             "agent": agent.state_dict(),

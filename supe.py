@@ -66,7 +66,7 @@ class Args:
     eval_episodes: int = 10
     """number of deterministic evaluation episodes per evaluation"""
     checkpoint_frequency: int = 0
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at the next episode start); 0 = never"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: bool = False
@@ -1021,13 +1021,21 @@ def skill_settings(args, task, obs_dim, action_dim):
     return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
 
 
-def pretrain_skills(vae, dataset, starts, args, writer, device):
-    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement."""
+def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
+    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
+    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
+    first_step = 1
+    if resume:
+        vae.load_state_dict(resume["skills"])
+        optimizer.load_state_dict(resume["skills_optimizer"])
+        torch.set_rng_state(resume["torch_rng"])
+        first_step = resume["offline_step"] + 1
+    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     observations = torch.as_tensor(dataset.observations)
     actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
     offsets, step_start = torch.arange(args.skill_horizon), time.time()
-    for offline_step in range(1, args.offline_steps + 1):
+    for offline_step in range(first_step, args.offline_steps + 1):
         chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]
         index = chosen[:, None] + offsets  # [batch, H]
         loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
@@ -1048,6 +1056,24 @@ def pretrain_skills(vae, dataset, starts, args, writer, device):
                 flush=True,
             )
             step_start = time.time()
+        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
+            state = {
+                "skills": vae.state_dict(),
+                "skills_optimizer": optimizer.state_dict(),
+                "torch_rng": torch.get_rng_state(),
+            }
+            save_checkpoint(
+                f"runs/{run_name}/checkpoint.pt",
+                {
+                    "args": vars(args),
+                    "run_name": run_name,
+                    "phase": "offline",
+                    "global_step": 0,
+                    "offline_step": offline_step,
+                    **state,
+                },
+            )
+    writer.close()
 
 
 # [shared:skill-vae] end
@@ -1133,7 +1159,7 @@ if __name__ == "__main__":
             resume="allow",
         )
     start_step = checkpoint["global_step"] if checkpoint else 0
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if checkpoint else None)
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if start_step > 0 else None)  # drop the killed tail
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
@@ -1145,6 +1171,9 @@ if __name__ == "__main__":
     # ALGO LOGIC: offline phase, the skills
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(device)
     expected = skill_settings(args, task, obs_dim, action_dim)
+    # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
+    resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
+    checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
     pretrain = not (checkpoint or args.skill_checkpoint)
     if checkpoint:
         vae.load_state_dict(checkpoint["vae"])
@@ -1158,7 +1187,7 @@ if __name__ == "__main__":
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
     if pretrain:
-        pretrain_skills(vae, dataset, starts, args, writer, device)
+        pretrain_skills(vae, dataset, starts, args, run_name, device, resume_pretraining)
         skills_path = f"runs/{run_name}/skills.pt"
         torch.save({"settings": expected, "args": vars(args), "skills": vae.state_dict()}, skills_path)
         print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")
@@ -1213,6 +1242,7 @@ if __name__ == "__main__":
         return {
             "args": vars(args),
             "run_name": run_name,
+            "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
             "agent": agent.state_dict(),

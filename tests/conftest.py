@@ -143,12 +143,18 @@ def run_script(script, *args, cwd, check=True, timeout=600):
 
 
 def read_scalars(run_dir):
-    """{tag: [(step, value), ...]} from the TensorBoard event files of a run."""
+    """{tag: [(step, value), ...]} from the TensorBoard event files of a run (and of its pretraining/ folder)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    accumulator = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
-    accumulator.Reload()
-    return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+    scalars = {}
+    for folder in (Path(run_dir), Path(run_dir) / "pretraining"):
+        if folder.exists():
+            accumulator = EventAccumulator(str(folder), size_guidance={"scalars": 0})
+            accumulator.Reload()
+            scalars.update(
+                {tag: [(e.step, e.value) for e in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+            )
+    return scalars
 
 
 def only_run(cwd):

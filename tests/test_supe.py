@@ -49,6 +49,23 @@ def test_mismatched_skill_checkpoint_is_refused(datasets, supe_run, tmp_path):
         assert message in result.stderr and str(skills) in result.stderr
 
 
+def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
+    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--total-timesteps", 0,
+            "--checkpoint-frequency", 40]  # fmt: skip
+    run_script("supe.py", *args, cwd=tmp_path / "full")
+    full_dir = only_run(tmp_path / "full")
+    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    assert checkpoint["phase"] == "offline" and checkpoint["offline_step"] == 40
+    run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
+    resumed_dir = only_run(tmp_path / "resumed")
+    full, resumed = read_scalars(full_dir), read_scalars(resumed_dir)
+    assert [s for s, _ in resumed["offline/recon_loss"]] == [60] and resumed["offline/recon_loss"] == full[
+        "offline/recon_loss"
+    ][-1:]
+    skills = [torch.load(d / "skills.pt", weights_only=True)["skills"] for d in (full_dir, resumed_dir)]
+    assert all(torch.equal(skills[0][key], skills[1][key]) for key in skills[0])
+
+
 def test_seed_reproducible(datasets, tmp_path):
     for name in ("a", "b"):
         run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, cwd=tmp_path / name)
