@@ -171,18 +171,13 @@ def _build_tasks():
     ]:
         layout, goal_cells = goals[maze]
         for suffix, cell in goal_cells.items():
-            maze_map = _with_start_and_goal(layout, cell)
-            steps = 700 if maze == "umaze" else 1000
+            maze_map, steps = _with_start_and_goal(layout, cell), 700 if maze == "umaze" else 1000
             for name in datasets:
                 task_id = f"antmaze-{name}-v2{suffix}"
                 tasks[task_id] = Task(task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map)
-            task_id, pointmaze = (
-                f"pointmaze-{maze}-v2{suffix}",
-                f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3",
-            )
-            tasks[task_id] = Task(
-                task_id, "pointmaze", pointmaze, pointmaze_steps[maze], f"D4RL/pointmaze/{maze}-v2", maze_map
-            )
+            task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
+            gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
+            tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
     # a 3x5 corridor for tests and smoke runs (no default dataset)
     corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
     tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
