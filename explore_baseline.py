@@ -62,7 +62,7 @@ class Args:
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of deterministic evaluation episodes per evaluation"""
+    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 0
     """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
@@ -162,10 +162,10 @@ def _build_tasks():
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
             tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
-    # a 3x5 corridor for tests and smoke runs (no default dataset)
-    corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
+    # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
+    corridor, short_corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5), ((1,) * 4, (1, "r", "g", 1), (1,) * 4)
     tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
-    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
+    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor)
     kitchen = {
         "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
         "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
@@ -936,9 +936,10 @@ if __name__ == "__main__":
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
     loss_fns = compile_loss_fns(args.compile)
-    reward_model_used = offline_buffer is not None and args.offline_relabel_type != "gt"  # else the reference trains it unused
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
+    # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
+    train_reward_model = offline_buffer is not None and args.offline_relabel_type != "gt" and online_per_minibatch > 0
     free_cells = (
         [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
     )
@@ -1046,7 +1047,7 @@ if __name__ == "__main__":
             )
             batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
             losses = rlpd_update(agent, optimizers, batch, args, loss_fns)
-        if global_step >= args.rm_learning_starts and online is not None and reward_model_used:
+        if global_step >= args.rm_learning_starts and online is not None and train_reward_model:
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )

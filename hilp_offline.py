@@ -66,7 +66,7 @@ class Args:
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of deterministic evaluation episodes per evaluation"""
+    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 0
     """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
@@ -200,10 +200,10 @@ def _build_tasks():
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
             tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
-    # a 3x5 corridor for tests and smoke runs (no default dataset)
-    corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
+    # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
+    corridor, short_corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5), ((1,) * 4, (1, "r", "g", 1), (1,) * 4)
     tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
-    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
+    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor)
     kitchen = {
         "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
         "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
@@ -1055,7 +1055,6 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     if resume:
         hilp.load_state_dict(resume["skills"])
         optimizer.load_state_dict(resume["skills_optimizer"])
-        torch.set_rng_state(resume["torch_rng"])
         first_step = resume["offline_step"] + 1
     writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
@@ -1064,9 +1063,11 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
                   next_observations=dataset.next_observations)  # fmt: skip
     last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
     all_observations = buffer.storage["observations"]
-    fixed_skills = random_skills(args.hilp_batch_size, args.skill_dim, device) if args.hilp_fixed_skills else None
-    if fixed_skills is not None and resume:
-        fixed_skills = resume["fixed_skills"]
+    fixed_skills = None
+    if args.hilp_fixed_skills:  # drawn once, before the first step (and kept in the checkpoint)
+        fixed_skills = resume["fixed_skills"] if resume else random_skills(args.hilp_batch_size, args.skill_dim, device)
+    if resume:  # last, so nothing above draws from the restored stream
+        torch.set_rng_state(resume["torch_rng"])
     targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
     step_start = time.time()
     for offline_step in range(first_step, args.offline_steps + 1):
@@ -1234,9 +1235,10 @@ if __name__ == "__main__":
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
     critic_loss, actor_loss = compile_loss_fns(args.compile)
-    reward_model_used = offline_buffer is not None and args.offline_relabel_type != "gt"  # else the reference trains it unused
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
+    # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
+    train_reward_model = offline_buffer is not None and args.offline_relabel_type != "gt" and online_per_minibatch > 0
     free_cells = (
         [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
     )
@@ -1360,7 +1362,7 @@ if __name__ == "__main__":
                 )
                 batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
                 losses = rlpd_update(agent, optimizers, batch, args, (critic_loss, actor_loss))
-        if step_before >= args.rm_learning_starts and online is not None and reward_model_used:
+        if step_before >= args.rm_learning_starts and online is not None and train_reward_model:
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )

@@ -64,7 +64,7 @@ class Args:
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of deterministic evaluation episodes per evaluation"""
+    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 0
     """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
@@ -178,10 +178,10 @@ def _build_tasks():
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
             tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
-    # a 3x5 corridor for tests and smoke runs (no default dataset)
-    corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5)
+    # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
+    corridor, short_corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5), ((1,) * 4, (1, "r", "g", 1), (1,) * 4)
     tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
-    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
+    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor)
     kitchen = {
         "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
         "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
@@ -980,7 +980,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     if resume:
         vae.load_state_dict(resume["skills"])
         optimizer.load_state_dict(resume["skills_optimizer"])
-        torch.set_rng_state(resume["torch_rng"])
+        torch.set_rng_state(resume["torch_rng"])  # nothing below draws random numbers before the first step
         first_step = resume["offline_step"] + 1
     writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     observations = torch.as_tensor(dataset.observations)

@@ -188,6 +188,28 @@ def test_nonfinite_loss_stops_with_a_checkpoint(datasets, tmp_path):
     assert (only_run(tmp_path) / "checkpoint_nonfinite.pt").exists()
 
 
+def test_first_goal_env_step_is_the_first_successful_episode(tmp_path):
+    # random actions reach the goal of the short point corridor now and then
+    run_script("explore_baseline.py", "--env", "pointmaze-tiny-v0", "--offline-ratio", 0, "--no-rnd-offline", *TINY,
+               "--total-timesteps", 1000, "--learning-starts", 1000, cwd=tmp_path)  # fmt: skip
+    scalars = read_scalars(only_run(tmp_path))
+    first_success = next(step for step, value in scalars["charts/episodic_success"] if value == 1.0)
+    assert scalars["charts/first_goal_env_step"] == [(first_success, first_success + 1.0)]  # env steps taken so far
+
+
+def test_offline_ratio_bounds(datasets, tmp_path):
+    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--offline-ratio", 1.5, cwd=tmp_path, check=False)
+    assert (
+        result.returncode == 2 and "--offline-ratio must lie in [0, 1]" in result.stderr and "Traceback" not in result.stderr
+    )
+    # all-offline minibatches: nothing online to train the reward model on, and the run stays finite
+    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
+               "--offline-ratio", 1.0, cwd=tmp_path / "all_offline")  # fmt: skip
+    scalars = read_scalars(only_run(tmp_path / "all_offline"))
+    assert "losses/qf_loss" in scalars and "losses/rm_mask_loss" not in scalars
+    assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
+
+
 def fake_batch(rows, obs_dim=5, action_dim=3, reward=0.0):
     return explore.Batch(
         torch.randn(rows, obs_dim),
@@ -235,6 +257,7 @@ def test_utd_schedule_steps_critic_utd_times_and_actor_once():
     # three Polyak steps moved every target weight towards the critic, and never all the way
     for before, target, online in zip(target_before, agent.critic_target.parameters(), agent.critic.parameters()):
         assert not torch.equal(before, target) or torch.equal(before, online)
+        assert not torch.equal(target, online) or torch.equal(before, online)  # tau < 1: never all the way
     assert agent.log_alpha.exp().item() != pytest.approx(0.05, abs=0)
 
 
@@ -267,8 +290,21 @@ def test_target_uses_only_the_chosen_target_critics():
 
 def test_target_critic_choice_is_random_per_minibatch():
     torch.manual_seed(0)
-    chosen = {tuple(torch.randperm(10)[:2].sort().values.tolist()) for _ in range(50)}
-    assert len(chosen) > 10  # the same draw rlpd_update makes for every minibatch
+    chosen = []
+
+    def recording_critic_loss(critic, critic_target, batch, next_actions, next_log_probs, members, *rest):
+        chosen.append(tuple(members.tolist()))
+        return explore.critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, members, *rest)
+
+    settings = type("S", (Settings,), {"num_qs": 10, "num_min_qs": 2, "utd_ratio": 8})
+    agent = explore.RLPDAgent(5, 3, 16, 10, 0.05)
+    batch = fake_batch(settings.utd_ratio * settings.batch_size)
+    for _ in range(3):
+        explore.rlpd_update(
+            agent, agent.make_optimizers(settings), batch, settings, (recording_critic_loss, explore.actor_loss_fn)
+        )
+    assert len(chosen) == 24 and all(len(set(members)) == 2 for members in chosen)  # 2 distinct critics, every minibatch
+    assert len(set(chosen)) > 10  # drawn anew for every minibatch
 
 
 def test_batched_ensemble_equals_a_loop_of_modules():

@@ -106,7 +106,87 @@ def test_skill_reward_and_directions():
     assert hl["rewards"][0] == pytest.approx(-(1 + 0.99 + 0.99**2 + 0.99**3))
 
 
-def test_fixed_skills_flag_reuses_one_batch(datasets, tmp_path):
-    run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-               "--hilp-fixed-skills", "--total-timesteps", 0, cwd=tmp_path)  # fmt: skip
-    assert "offline/skill_actor_loss" in read_scalars(only_run(tmp_path))
+def random_dataset(size=200, episode_length=50):
+    rng = np.random.default_rng(0)
+    ends = np.zeros(size, dtype=bool)
+    ends[episode_length - 1 :: episode_length] = True
+    obs = rng.standard_normal((size, 3)).astype(np.float32)
+    return hilp_offline.Dataset(obs, rng.uniform(-1, 1, (size, 2)).astype(np.float32), -np.ones(size, np.float32),
+                                np.zeros(size, bool), rng.standard_normal((size, 3)).astype(np.float32), ends)  # fmt: skip
+
+
+@pytest.mark.parametrize("fixed", [True, False])
+def test_skill_sampling_per_batch_or_fixed(fixed, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    seen, original = [], hilp_offline.hilp_losses
+
+    def recording(hilp, batch, goals, success, skills, args):
+        seen.append(skills.clone())
+        return original(hilp, batch, goals, success, skills, args)
+
+    monkeypatch.setattr(hilp_offline, "hilp_losses", recording)
+    flags = ["--offline-steps", "3", "--hilp-batch-size", "8", "--skill-dim", "4"] + (["--hilp-fixed-skills"] if fixed else [])
+    args = hilp_offline.tyro.cli(hilp_offline.Args, args=flags)
+    torch.manual_seed(0)
+    hilp = hilp_offline.HILP(3, 2, 16, 4)
+    hilp_offline.pretrain_hilp(hilp, random_dataset(), args, "fake_run", "cpu")
+    assert len(seen) == 3 and all(s.shape == (8, 4) for s in seen)
+    assert all(torch.equal(seen[0], s) for s in seen) == fixed  # the fork's behaviour only with the flag
+
+
+def test_skill_critic_target_uses_the_current_phi_and_skill_value():
+    torch.manual_seed(0)
+    hilp = hilp_offline.HILP(3, 2, 16, 4)
+    for target in hilp.phi_target.parameters():  # make the targets differ from the online networks
+        target.data.add_(1.0)
+    obs, next_obs, actions = torch.randn(6, 3), torch.randn(6, 3), torch.rand(6, 2) * 2 - 1
+    batch = hilp_offline.Batch(obs, actions, torch.zeros(6), torch.ones(6), next_obs)
+    skills = hilp_offline.random_skills(6, 4, "cpu")
+    _, losses = hilp_offline.hilp_losses(hilp, batch, torch.randn(6, 3), torch.zeros(6), skills, Settings)
+    with torch.no_grad():
+        reward = ((hilp.phi[0](next_obs) - hilp.phi[0](obs)) * skills).sum(-1)  # phi_1, current parameters
+        target = reward + 0.99 * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
+        q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
+    assert losses["skill_critic_loss"].item() == pytest.approx((q - target).pow(2).mean(1).sum().item(), rel=1e-5)
+
+
+def test_value_loss_against_the_formula():
+    torch.manual_seed(0)
+    hilp = hilp_offline.HILP(3, 2, 16, 4)
+    for target in hilp.phi_target.parameters():
+        target.data.add_(0.3 * torch.randn_like(target))
+    obs, next_obs, goals = torch.randn(32, 3), torch.randn(32, 3), torch.randn(32, 3)
+    success = (torch.rand(32) < 0.3).float()
+    batch = hilp_offline.Batch(obs, torch.zeros(32, 2), torch.zeros(32), torch.ones(32), next_obs)
+    _, losses = hilp_offline.hilp_losses(hilp, batch, goals, success, hilp_offline.random_skills(32, 4, "cpu"), Settings)
+    with torch.no_grad():
+
+        def value(phi, a, b):
+            return -(phi(a) - phi(b)).pow(2).sum(-1).clamp(min=1e-6).sqrt()
+
+        reward, mask = success - 1, 1 - success
+        next_targets = [value(phi, next_obs, goals) for phi in hilp.phi_target]
+        advantage = (
+            reward
+            + 0.99 * mask * torch.minimum(*next_targets)
+            - (value(hilp.phi_target[0], obs, goals) + value(hilp.phi_target[1], obs, goals)) / 2
+        )
+        expected = 0.0
+        for phi, next_target in zip(hilp.phi, next_targets):
+            difference = reward + 0.99 * mask * next_target - value(phi, obs, goals)
+            expected += (torch.where(advantage >= 0, 0.95, 0.05) * difference.pow(2)).mean()
+    assert losses["hilp_value_loss"].item() == pytest.approx(expected.item(), rel=1e-5)
+
+
+def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
+    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--total-timesteps", 0,
+            "--checkpoint-frequency", 30, "--hilp-fixed-skills"]  # fmt: skip
+    run_script("hilp_offline.py", *args, cwd=tmp_path / "full")
+    full_dir = only_run(tmp_path / "full")
+    assert torch.load(full_dir / "checkpoint.pt", weights_only=False)["offline_step"] == 30
+    run_script("hilp_offline.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
+    resumed_dir = only_run(tmp_path / "resumed")
+    full, resumed = read_scalars(full_dir), read_scalars(resumed_dir)
+    assert resumed["offline/hilp_value_loss"] == full["offline/hilp_value_loss"][-1:]  # step 40, the same value
+    skills = [torch.load(d / "skills.pt", weights_only=True)["skills"] for d in (full_dir, resumed_dir)]
+    assert all(torch.equal(skills[0][key], skills[1][key]) for key in skills[0])

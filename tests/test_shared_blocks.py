@@ -9,6 +9,8 @@ import re
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
 ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py", "hilp_offline.py"]
@@ -42,28 +44,42 @@ def blocks(path):
     return found
 
 
-def test_blocks_present_and_identical():
-    parsed = {name: blocks(REPO / name) for name in ALL}
-    for block, files in REQUIRED.items():
-        for name in files:
+def check_blocks(folder, required, files):
+    """Raise AssertionError when a required block is missing, differs between files, or is not listed."""
+    parsed = {name: blocks(Path(folder) / name) for name in files}
+    for block, owners in required.items():
+        for name in owners:
             assert block in parsed[name], f"{name} lacks the [shared:{block}] block"
-        canonical = parsed[files[0]][block]
-        for name in files[1:]:
+        canonical = parsed[owners[0]][block]
+        for name in owners[1:]:
             if parsed[name][block] != canonical:
-                diff = "".join(
-                    difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True), files[0], name)
-                )
-                raise AssertionError(f"[shared:{block}] differs between {files[0]} and {name}:\n{diff}")
+                diff = "".join(difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True),
+                                                    owners[0], name))  # fmt: skip
+                raise AssertionError(f"[shared:{block}] differs between {owners[0]} and {name}:\n{diff}")
     for name, found in parsed.items():  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
         for block in found:
-            assert block in REQUIRED, f"{name} has [shared:{block}], which REQUIRED does not list"
+            assert block in required, f"{name} has [shared:{block}], which REQUIRED does not list"
 
 
-def test_marker_regex_catches_a_difference(tmp_path):
+def test_blocks_present_and_identical():
+    check_blocks(REPO, REQUIRED, ALL)
+
+
+def test_the_check_catches_drift_and_missing_markers(tmp_path):
     a = "x = 1\n# [shared:demo] begin\ndef f():\n    return 1\n# [shared:demo] end\n"
     (tmp_path / "a.py").write_text(a)
     (tmp_path / "b.py").write_text(a.replace("return 1", "return 2"))
-    assert blocks(tmp_path / "a.py")["demo"] != blocks(tmp_path / "b.py")["demo"]
+    (tmp_path / "c.py").write_text("x = 1\n")
+    check_blocks(tmp_path, {"demo": ["a.py", "a.py"]}, ["a.py"])  # identical copies pass
+    with pytest.raises(AssertionError, match="differs between a.py and b.py"):
+        check_blocks(tmp_path, {"demo": ["a.py", "b.py"]}, ["a.py", "b.py"])
+    with pytest.raises(AssertionError, match="c.py lacks the"):
+        check_blocks(tmp_path, {"demo": ["a.py", "c.py"]}, ["a.py", "c.py"])
+    with pytest.raises(AssertionError, match="REQUIRED does not list"):
+        check_blocks(tmp_path, {}, ["a.py"])
+    (tmp_path / "d.py").write_text("# [shared:demo] begin\nx = 1\n")
+    with pytest.raises(AssertionError, match="unmatched"):
+        blocks(tmp_path / "d.py")
 
 
 def write():

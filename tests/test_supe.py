@@ -66,6 +66,46 @@ def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
     assert all(torch.equal(skills[0][key], skills[1][key]) for key in skills[0])
 
 
+def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path):
+    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 200,
+            "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
+    run_script("supe.py", *args, cwd=tmp_path / "full")
+    full_dir = only_run(tmp_path / "full")
+    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    assert checkpoint["phase"] == "online" and checkpoint["global_step"] == 200
+    run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
+    full, resumed = read_scalars(full_dir), read_scalars(only_run(tmp_path / "resumed"))
+    for tag in [tag for tag in full if tag.startswith("losses/")]:
+        assert [v for v in full[tag] if v[0] > 200] == resumed[tag], tag  # logged at 200: before the checkpoint
+
+
+def test_evaluation_does_not_shift_the_training_rng(datasets, supe_run, tmp_path):
+    # evaluation samples the decoder from its own generator: more evaluation episodes, the same training
+    args = [
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--skill-checkpoint",
+        supe_run / "skills.pt",
+    ]
+    run_script("supe.py", *args, cwd=tmp_path / "one")
+    run_script("supe.py", *args, "--eval-episodes", 2, cwd=tmp_path / "two")
+    one, two = read_scalars(only_run(tmp_path / "one")), read_scalars(only_run(tmp_path / "two"))
+    losses = [tag for tag in one if tag.startswith("losses/")]
+    assert losses and all(one[tag] == two[tag] for tag in losses)
+
+
+def test_bad_horizon_and_the_kl_variant(datasets, supe_run, tmp_path):
+    result = run_script("supe.py", "--env", "antmaze-tiny-v0", "--skill-horizon", 3, cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "does not divide the episode length 100" in result.stderr
+    run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--prior-kl-coef", 0.1,
+               "--skill-checkpoint", supe_run / "skills.pt", cwd=tmp_path / "kl")  # fmt: skip
+    scalars = read_scalars(only_run(tmp_path / "kl"))
+    assert all(math.isfinite(v) for _, v in scalars["losses/actor_loss"])
+
+
 def test_seed_reproducible(datasets, tmp_path):
     for name in ("a", "b"):
         run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, cwd=tmp_path / name)
@@ -102,7 +142,7 @@ def test_relabelled_transition():
     dataset, horizon = tiny_dataset(), 4
     vae = supe.SkillVAE(3, 2, 16, 5, horizon)
     starts = supe.segment_starts(dataset.episode_ends, horizon)
-    assert starts.tolist() == [0, 1, 2, 3, 7, 8, 9][: len(starts)] and 4 not in starts
+    assert starts.tolist() == [0, 1, 2, 3]  # 4..6 would cross the terminal episode end at 6; 7.. leave the data
     hl = supe.relabel_segments(dataset, starts, vae, horizon, 0.99, "cpu")
     k = list(starts).index(3)  # the segment 3..6 ends in the terminal state
     index = torch.arange(3, 7)
