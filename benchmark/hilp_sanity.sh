@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Do the HILP baselines learn? pointmaze-umaze-v2 with the 200k-step unlabeled planner dataset of explore_sanity.sh,
-# 3 seeds: HILP pretrained once per seed (20k steps, small networks), then "HILP w/ Offline Data" and
+# 3 seeds: HILP pretrained once per seed (5k steps, small networks), then "HILP w/ Offline Data" and
 # "Online w/ HILP Skills" on the same skills. Outputs docs/benchmarks/hilp_sanity.{png,csv,md}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,7 +11,7 @@ python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_data
   python tools/make_maze_dataset.py --env pointmaze-umaze-v2 --num-steps 200000 --dataset-id $DATASET
 # the small configuration: HILP width 128 and batch 256 (paper: 512, 1024), 64-wide online networks,
 # 1 update call of UTD 4 per high-level step (paper: 256, 4 x UTD 20)
-SKILLS="--offline-steps 20000 --hilp-hidden-dim 128 --hilp-batch-size 256"
+SKILLS="--offline-steps 5000 --hilp-hidden-dim 128 --hilp-batch-size 256"
 CONFIG="--env pointmaze-umaze-v2 --dataset-id $DATASET --hidden-dim 64 --utd-ratio 4 --updates-per-step 1
         --hilp-hidden-dim 128 --total-timesteps 30000 --eval-frequency 2500"
 for seed in 1 2 3; do  # pretraining only (--total-timesteps 0), two seeds at a time
