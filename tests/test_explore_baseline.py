@@ -52,21 +52,18 @@ EXPECTED = [
 ]
 
 
+def explore_tiny(datasets, *extra, cwd, check=True):
+    """explore_baseline.py on the tiny antmaze with its random dataset and the tiny settings."""
+    return run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, *extra,
+                      cwd=cwd, check=check)  # fmt: skip
+
+
 def losses_of(run_dir):
     return {tag: values for tag, values in read_scalars(run_dir).items() if tag.startswith("losses/")}
 
 
 def test_runs_end_to_end(datasets, tmp_path):
-    run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-id",
-        datasets["antmaze_id"],
-        *TINY,
-        "--save-model",
-        cwd=tmp_path,
-    )
+    explore_tiny(datasets, "--save-model", cwd=tmp_path)
     run_dir = only_run(tmp_path)
     scalars = read_scalars(run_dir)
     for tag in EXPECTED:
@@ -80,55 +77,20 @@ def test_runs_end_to_end(datasets, tmp_path):
 
 def test_online_baseline_and_d4rl_file(datasets, tmp_path):
     # the "Online" row of the paper needs no dataset at all
-    run_script(
-        "explore_baseline.py",
-        "--env",
-        "pointmaze-tiny-v0",
-        "--offline-ratio",
-        0,
-        "--no-rnd-offline",
-        *TINY,
-        cwd=tmp_path / "online",
-    )
+    run_script("explore_baseline.py", "--env", "pointmaze-tiny-v0", "--offline-ratio", 0, "--no-rnd-offline", *TINY,
+               cwd=tmp_path / "online")  # fmt: skip
     assert "losses/qf_loss" in read_scalars(only_run(tmp_path / "online"))
-    run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-path",
-        datasets["hdf5"],
-        "--offline-relabel-type",
-        "gt",
-        *TINY,
-        cwd=tmp_path / "hdf5",
-    )
+    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", datasets["hdf5"], "--offline-relabel-type",
+               "gt", *TINY, cwd=tmp_path / "hdf5")  # fmt: skip
     assert "losses/qf_loss" in read_scalars(only_run(tmp_path / "hdf5"))
 
 
 def test_seed_reproducible(datasets, tmp_path):
     for name in ("a", "b"):
-        run_script(
-            "explore_baseline.py",
-            "--env",
-            "antmaze-tiny-v0",
-            "--dataset-id",
-            datasets["antmaze_id"],
-            *TINY,
-            cwd=tmp_path / name,
-        )
+        explore_tiny(datasets, cwd=tmp_path / name)
     first, second = losses_of(only_run(tmp_path / "a")), losses_of(only_run(tmp_path / "b"))
     assert first and first == second
-    run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-id",
-        datasets["antmaze_id"],
-        *TINY,
-        "--seed",
-        2,
-        cwd=tmp_path / "c",
-    )
+    explore_tiny(datasets, "--seed", 2, cwd=tmp_path / "c")
     assert losses_of(only_run(tmp_path / "c")) != first
 
 
@@ -171,18 +133,7 @@ def test_mismatched_checkpoint_is_refused(datasets, tmp_path):
 
 
 def test_nonfinite_loss_stops_with_a_checkpoint(datasets, tmp_path):
-    result = run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-id",
-        datasets["antmaze_id"],
-        *TINY,
-        "--q-lr",
-        1e25,
-        cwd=tmp_path,
-        check=False,
-    )
+    result = explore_tiny(datasets, "--q-lr", 1e25, cwd=tmp_path, check=False)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "losses/" in result.stderr and "at env step 200" in result.stderr
     assert (only_run(tmp_path) / "checkpoint_nonfinite.pt").exists()
@@ -203,8 +154,7 @@ def test_offline_ratio_bounds(datasets, tmp_path):
         result.returncode == 2 and "--offline-ratio must lie in [0, 1]" in result.stderr and "Traceback" not in result.stderr
     )
     # all-offline minibatches: nothing online to train the reward model on, and the run stays finite
-    run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
-               "--offline-ratio", 1.0, cwd=tmp_path / "all_offline")  # fmt: skip
+    explore_tiny(datasets, "--offline-ratio", 1.0, cwd=tmp_path / "all_offline")
     scalars = read_scalars(only_run(tmp_path / "all_offline"))
     assert "losses/qf_loss" in scalars and "losses/rm_mask_loss" not in scalars
     assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
@@ -447,15 +397,6 @@ def test_batched_update_gives_the_loop_of_modules_losses():
 
 
 def test_compile_flag_runs(datasets, tmp_path):
-    run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-id",
-        datasets["antmaze_id"],
-        *TINY,
-        "--compile",
-        cwd=tmp_path,
-    )
+    explore_tiny(datasets, "--compile", cwd=tmp_path)
     scalars = read_scalars(only_run(tmp_path))
     assert len(scalars["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in scalars["losses/qf_loss"])
