@@ -17,7 +17,8 @@ SKILLS_DIR=$REPO/runs/pointmaze_cpu_skills_$MAZE  # outside the sweep folder, wh
 DATASET=local/pointmaze/$MAZE-planner-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   python tools/make_maze_dataset.py --env pointmaze-$MAZE-v2 --num-steps 1000000 --dataset-id $DATASET
-# skills once per seed, shared by the two methods that use them (the paper's protocol) and by every goal of the maze
+# skills once per seed, shared by the two methods that use them (the paper's protocol) and by every goal of the maze;
+# the VAE and the HILP pretraining of a seed run side by side, one core each
 for seed in $SEEDS; do
   for family in supe hilp_offline; do
     folder=$SKILLS_DIR/$family/seed$seed
@@ -26,9 +27,13 @@ for seed in $SEEDS; do
     if [ $family = supe ]; then flags="--offline-steps 20000 --vae-hidden-dim 64"; else
       flags="--offline-steps 20000 --hilp-hidden-dim 128 --hilp-batch-size 256"; fi
     (cd $folder && python $REPO/$family.py --env pointmaze-$MAZE-v2 --dataset-id $DATASET $flags --total-timesteps 0 \
-       --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt skills.pt)
+       --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt skills.pt) &
   done
+  wait
 done
+for seed in $SEEDS; do for family in supe hilp_offline; do
+  [ -f $SKILLS_DIR/$family/seed$seed/skills.pt ] || { echo "pretraining failed: $SKILLS_DIR/$family/seed$seed/log.txt"; exit 1; }
+done; done
 # the shared configuration: 64-wide networks (HILP 128), 10 critics, batch 256, 2 critic steps per env step
 # (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill), 50k env steps
 COMMON="--dataset-id $DATASET --hidden-dim 64 --total-timesteps 50000 --eval-frequency 2500"

@@ -71,6 +71,8 @@ def test_runner_expands_skips_and_resumes(tmp_path):
             "--methods", "Online=explore_baseline.py", f"--extra={TINY_EXPLORE}"]  # fmt: skip
     args = runner.tyro.cli(runner.Args, args=base)
     runs = runner.expand(args)
+    two_methods = runner.tyro.cli(runner.Args, args=[*base, "--methods", "A=supe.py", "B=hilp_offline.py"])
+    assert [(r.method, r.seed) for r in runner.expand(two_methods)] == [("A", 1), ("B", 1), ("A", 2), ("B", 2)]
     assert [(r.method, r.task, r.seed) for r in runs] == [
         ("Online", "pointmaze-tiny-v0", 1),
         ("Online", "pointmaze-tiny-v0", 2),

@@ -82,13 +82,13 @@ class Run:
 
 
 def expand(args):
-    """Every method x task x seed, in a stable order."""
+    """Every method x task x seed, seed-major: an interrupted sweep has every method of its first seeds."""
     runs = []
-    for method in args.methods:
-        label, command = method.split("=", 1)
-        script, *flags = shlex.split(command)
+    for seed in args.seeds:
         for task in args.tasks:
-            for seed in args.seeds:
+            for method in args.methods:
+                label, command = method.split("=", 1)
+                script, *flags = shlex.split(command)
                 folder = os.path.join(args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}")
                 flags_of_run = [flag.format(task=task, seed=seed) for flag in flags]
                 argv = [script, "--env", task, "--seed", str(seed), *flags_of_run, *shlex.split(args.extra),
