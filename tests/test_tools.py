@@ -105,7 +105,7 @@ def test_runner_submits_through_submitit(tmp_path):
     assert "submitted 1 runs" in result.stdout and (out / "Online" / "pointmaze-tiny-v0" / "seed3" / "done").exists()
 
 
-def write_fake_run(folder, successes, first_goal):
+def write_fake_run(folder, successes, first_goal, finished=True):
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(folder / "runs" / "fake"))
@@ -114,6 +114,8 @@ def write_fake_run(folder, successes, first_goal):
     if first_goal is not None:
         writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
     writer.close()
+    if finished:
+        (folder / "done").write_text("")  # the runner's marker
 
 
 def test_report_on_a_fake_sweep(tmp_path):
@@ -125,12 +127,14 @@ def test_report_on_a_fake_sweep(tmp_path):
         for method, (success, goals) in curves.items():
             for seed, goal in enumerate(goals):
                 write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
+    write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
     subprocess.run([sys.executable, str(REPO / "tools" / "report.py"), "--sweep", str(sweep), "--out", str(tmp_path / "out"),
                     "--bootstrap", "200"], check=True, capture_output=True)  # fmt: skip
     table = (tmp_path / "out" / "first_goal.md").read_text()
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
     aggregate = (tmp_path / "out" / "aggregate.md").read_text()
     assert "| Fast | 0.75 [" in aggregate and "| Slow | 0.25 [" in aggregate  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
+    assert "12 runs; 1 unfinished left out: Fast/task-a/seed9" in aggregate
     assert (tmp_path / "out" / "task-a.png").stat().st_size > 1000
     rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 3 * 7

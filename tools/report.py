@@ -32,6 +32,8 @@ class Args:
     """bootstrap resamples"""
     seed: int = 0
     """seed of the bootstrap"""
+    include_unfinished: bool = False
+    """also report runs that have not finished (no `done` marker from tools/benchmark.py), with their curves so far"""
 
 
 def read_scalars(run_dir):
@@ -42,12 +44,15 @@ def read_scalars(run_dir):
     return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
 
 
-def load_sweep(sweep):
-    """{(method, task): [run summary, ...]} with each run's eval curve and first-goal step."""
-    results = {}
+def load_sweep(sweep, include_unfinished=False):
+    """{(method, task): [run summary, ...]} with each run's eval curve and first goal; the unfinished runs left out."""
+    results, unfinished = {}, []
     for seed_dir in sorted(glob.glob(os.path.join(sweep, "*", "*", "seed*"))):
         run_dirs = sorted(glob.glob(os.path.join(seed_dir, "runs", "*")))
         if not run_dirs:
+            continue
+        if not include_unfinished and not os.path.exists(os.path.join(seed_dir, "done")):
+            unfinished.append(os.path.relpath(seed_dir, sweep))
             continue
         method, task = seed_dir.split(os.sep)[-3:-1]
         scalars = read_scalars(run_dirs[-1])
@@ -59,7 +64,7 @@ def load_sweep(sweep):
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
             "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]),
         })  # fmt: skip
-    return results
+    return results, unfinished
 
 
 def iqm(scores):
@@ -142,17 +147,22 @@ def plot_task(task, results, methods, path, resamples, rng):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     rng = np.random.default_rng(args.seed)
-    results = load_sweep(args.sweep)
+    results, unfinished = load_sweep(args.sweep, args.include_unfinished)
     if not results:
-        raise SystemExit(f"error: no finished evaluations under {args.sweep}/<method>/<task>/seed<k>/runs/")
+        raise SystemExit(
+            f"error: no finished runs under {args.sweep}/<method>/<task>/seed<k>/ (--include-unfinished: runs in progress)"
+        )
     methods = sorted({method for method, _ in results})
     tasks = sorted({task for _, task in results})
     os.makedirs(args.out, exist_ok=True)
     for task in tasks:
         plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
+    finished = sum(len(runs) for runs in results.values())
+    status = f"{finished} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
-        file.write("Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds; "
+        file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
+                   "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds; "
                    "> marks runs that never reached it (counted as the run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     aggregate = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
@@ -164,7 +174,11 @@ if __name__ == "__main__":
         aggregate.append(f"| {method} | {f:.2f} [{fl:.2f}, {fh:.2f}] | {a:.2f} [{al:.2f}, {ah:.2f}] | "
                          f"{sum(len(v) for v in final.values())} |")  # fmt: skip
     with open(os.path.join(args.out, "aggregate.md"), "w") as file:
-        file.write("Interquartile mean over tasks x seeds, 95% stratified bootstrap CIs.\n\n" + "\n".join(aggregate) + "\n")
+        file.write(
+            f"Sweep `{args.sweep}`: {status}.\n\nInterquartile mean over tasks x seeds, 95% stratified bootstrap CIs.\n\n"
+            + "\n".join(aggregate)
+            + "\n"
+        )
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate"])
@@ -180,5 +194,5 @@ if __name__ == "__main__":
             for r in runs:
                 writer.writerow([r["method"], r["task"], r["seed"], float(r["success"][-1]), float(r["success"].mean()),
                                  r["first_goal"] if r["first_goal"] is not None else "", r["length"]])  # fmt: skip
-    print("\n".join(table + [""] + aggregate))
+    print("\n".join([status, ""] + table + [""] + aggregate))
     print(f"wrote {args.out}/")
