@@ -1154,7 +1154,8 @@ if __name__ == "__main__":
             resume="allow",
         )
     start_step = checkpoint["global_step"] if checkpoint else 0
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if start_step > 0 else None)  # drop the killed tail
+    # drop the killed tail: what was logged at the checkpoint's step came before the checkpoint, so it stays
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step + 1 if start_step > 0 else None)
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
@@ -1250,6 +1251,7 @@ if __name__ == "__main__":
             "torch_rng": torch.get_rng_state(),
             "numpy_rng": np.random.get_state(),
             "first_goal_step": first_goal_step,
+            "next_eval": next_eval,  # skill steps jump past multiples of eval_frequency: not recomputable from the step
             "last_eval_success": last_eval_success,
             "visited_cells": sorted(visited_cells),
         }
@@ -1264,7 +1266,7 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
     start_time, last_print, needs_reset, global_step = time.time(), time.time(), True, start_step
-    next_eval = -(-start_step // args.eval_frequency) * args.eval_frequency
+    next_eval = checkpoint["next_eval"] if checkpoint else 0
     next_checkpoint = (
         (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
     )

@@ -2,6 +2,7 @@
 
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -155,6 +156,18 @@ def read_scalars(run_dir):
                 {tag: [(e.step, e.value) for e in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
             )
     return scalars
+
+
+TIMING_TAGS = ("charts/SPS", "offline/step_time")  # wall-clock measurements: the only scalars a resume may change
+
+
+def resume_in_place(script, args, full_dir, cwd):
+    """What the sweep runner does after a kill: resume a copy of a run from its checkpoint, in the same run folder, so the
+    old and the new event files are read together. Returns the scalars of that folder without the timing tags."""
+    run_dir = Path(cwd) / "runs" / Path(full_dir).name
+    shutil.copytree(full_dir, run_dir)
+    run_script(script, *args, "--resume", run_dir / "checkpoint.pt", cwd=cwd)
+    return {tag: values for tag, values in read_scalars(run_dir).items() if tag not in TIMING_TAGS}
 
 
 def only_run(cwd):

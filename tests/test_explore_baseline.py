@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from conftest import explore, only_run, read_scalars, run_script
+from conftest import TIMING_TAGS, explore, only_run, read_scalars, resume_in_place, run_script
 
 TINY = [
     "--total-timesteps",
@@ -121,6 +121,9 @@ def test_resume_gives_the_same_losses(datasets, tmp_path):
     for tag, values in full.items():
         after = [(step, value) for step, value in values if step >= resumed_at]
         assert after and after == resumed[tag], tag
+    # and resumed in its own folder, as the sweep runner does: the event files read as those of the uninterrupted run
+    uninterrupted = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
+    assert resume_in_place("explore_baseline.py", args, full_dir, tmp_path / "in_place") == uninterrupted
 
 
 def test_mismatched_checkpoint_is_refused(datasets, tmp_path):

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import SKILL_TINY, import_script, only_run, read_scalars, run_script
+from conftest import SKILL_TINY, TIMING_TAGS, import_script, only_run, read_scalars, resume_in_place, run_script
 
 supe = import_script("supe")
 TINY = SKILL_TINY + ["--rm-learning-starts", 150]
@@ -77,6 +77,18 @@ def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path)
     full, resumed = read_scalars(full_dir), read_scalars(only_run(tmp_path / "resumed"))
     for tag in [tag for tag in full if tag.startswith("losses/")]:
         assert [v for v in full[tag] if v[0] > 200] == resumed[tag], tag  # logged at 200: before the checkpoint
+
+
+def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
+    # skill steps move 4 env steps at a time: with evaluations every 99 steps, one lands at 200, the checkpoint's step,
+    # just before the checkpoint; so does the end of an episode. Resuming must neither drop nor repeat them.
+    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 200,
+            "--eval-frequency", 99, "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
+    run_script("supe.py", *args, cwd=tmp_path / "full")
+    full_dir = only_run(tmp_path / "full")
+    full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
+    assert all(200 in [step for step, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
+    assert resume_in_place("supe.py", args, full_dir, tmp_path / "resumed") == full
 
 
 def test_evaluation_does_not_shift_the_training_rng(datasets, supe_run, tmp_path):
