@@ -148,3 +148,24 @@ def test_stratified_bootstrap_resamples_within_tasks():
     assert point == 0.5 and low == 0.5 and high == 0.5  # each task keeps its 5 seeds: the pooled IQM cannot move
     point, low, high = report.stratified_bootstrap_iqm({"a": np.array([0.0, 1.0, 0.5, 0.2])}, 500, rng)
     assert low < point < high
+
+
+def test_seeds_are_aligned_by_env_step_not_by_index():
+    report = load_tool("report")
+
+    # a skill method's evals land a few steps past each multiple of 1000; seed 2 lacks the one near 2000
+    def run(seed, steps, success):
+        return {"method": "S", "task": "t", "seed": seed, "steps": np.array(steps), "success": np.array(success)}
+
+    runs = [run(1, [0, 1002, 2001, 3003], [0, 0.1, 0.2, 0.3]), run(2, [0, 1000, 3001], [0, 0.5, 0.9])]
+    steps, success = report.align_seeds(runs)
+    assert steps.tolist() == [0, 1001, 3002] and success.tolist() == [[0, 0.1, 0.3], [0, 0.5, 0.9]]
+
+
+def test_identical_censored_samples_tie_with_the_best():
+    report = load_tool("report")
+    censored = np.array([50_000.0, 50_000.0, 50_000.0])  # no spread: Welch's t-test is undefined (nan)
+    assert not report.differs(censored, censored.copy())
+    assert report.differs(censored, np.array([1_000.0, 1_000.0, 1_000.0]))
+    assert report.differs(np.array([5_000.0, 5_100.0, 5_200.0]), np.array([1_000.0, 1_100.0, 1_200.0]))
+    assert not report.differs(np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0]))

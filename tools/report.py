@@ -87,6 +87,32 @@ def bootstrap_mean_ci(values, resamples, rng):
     return values.mean(0), np.percentile(draws, 2.5, axis=0), np.percentile(draws, 97.5, axis=0)
 
 
+def differs(values, best_values):
+    """Welch's t-test at p = 0.05; two samples with no spread (every seed censored at the run length) differ only if
+    their means do, where the t-test itself is undefined."""
+    if np.ptp(values) == 0 and np.ptp(best_values) == 0:
+        return not np.isclose(values[0], best_values[0])
+    return stats.ttest_ind(values, best_values, equal_var=False).pvalue < 0.05
+
+
+def align_seeds(runs):
+    """The seeds' eval curves on one grid: (the seeds' mean env step of each point, [seed, point] success). A skill
+    method evaluates at the first step past each multiple of the eval frequency (2500, 2502, 5003, ...), so every eval
+    is snapped to the nearest multiple of the median spacing; a point some seed lacks is dropped, never shifted."""
+    spacings = np.concatenate([np.diff(r["steps"]) for r in runs])
+    spacing = np.median(spacings) if len(spacings) else 1.0
+    columns = []
+    for r in runs:
+        grid = np.round(r["steps"] / spacing).astype(int)
+        if len(np.unique(grid)) != len(grid):
+            raise SystemExit(f"error: {r['method']}/{r['task']}/seed{r['seed']} evaluates more often than its other seeds "
+                             f"(every ~{spacing:g} steps): report runs made with the same --eval-frequency")  # fmt: skip
+        columns.append(dict(zip(grid, zip(r["steps"], r["success"]))))
+    common = sorted(set.intersection(*(set(column) for column in columns)))
+    steps = np.array([[column[k][0] for k in common] for column in columns])
+    return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns])
+
+
 def first_goal_table(results, methods, tasks, resamples, rng):
     lines = ["| task | " + " | ".join(methods) + " |", "|-" * (len(methods) + 1) + "|"]
     for task in tasks:
@@ -107,10 +133,7 @@ def first_goal_table(results, methods, tasks, resamples, rng):
             censored = ">" if any(c for _, c in samples[method]) else ""
             text = f"{censored}{mean:,.0f} [{low:,.0f}, {high:,.0f}]"
             best_values = np.array([v for v, _ in samples[best]], dtype=float)
-            same_as_best = method == best or (
-                len(values) > 1 and len(best_values) > 1
-                and stats.ttest_ind(values, best_values, equal_var=False).pvalue >= 0.05
-            )  # fmt: skip
+            same_as_best = method == best or (len(values) > 1 and len(best_values) > 1 and not differs(values, best_values))
             cells.append(f"**{text}**" if same_as_best else text)
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return lines
@@ -127,9 +150,8 @@ def plot_task(task, results, methods, path, resamples, rng):
         runs = results.get((method, task))
         if not runs:
             continue
-        length = min(len(r["steps"]) for r in runs)
-        steps = runs[0]["steps"][:length]
-        mean, low, high = bootstrap_mean_ci([r["success"][:length] for r in runs], resamples, rng)
+        steps, success = align_seeds(runs)
+        mean, low, high = bootstrap_mean_ci(success, resamples, rng)
         axis.plot(steps, mean, color=f"C{index}", linewidth=2, label=f"{method} ({len(runs)} seeds)")
         axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.2, linewidth=0)
     axis.set_xlabel("env steps")
