@@ -91,8 +91,9 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "done").unlink()
     assert runs[1].state() == "resumable"
     subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, check=True)
-    assert "--resume" in (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
-    assert runs[1].state() == "done"
+    first, resumed = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
+    assert "--resume" not in first and resumed == first + f" --resume {runs[1].checkpoint()}"
+    assert runs[1].state() == "done" and (out / "Online" / "method.txt").read_text() == "Online\n"
 
 
 def test_runner_submits_through_submitit(tmp_path):
@@ -128,12 +129,15 @@ def test_report_on_a_fake_sweep(tmp_path):
             for seed, goal in enumerate(goals):
                 write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
     write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
+    (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")  # the runner's label of the folder Slow
     subprocess.run([sys.executable, str(REPO / "tools" / "report.py"), "--sweep", str(sweep), "--out", str(tmp_path / "out"),
                     "--bootstrap", "200"], check=True, capture_output=True)  # fmt: skip
     table = (tmp_path / "out" / "first_goal.md").read_text()
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
     aggregate = (tmp_path / "out" / "aggregate.md").read_text()
-    assert "| Fast | 0.75 [" in aggregate and "| Slow | 0.25 [" in aggregate  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
+    assert (
+        "| Fast | 0.75 [" in aggregate and "| Slow w/ Data | 0.25 [" in aggregate
+    )  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
     assert "12 runs; 1 unfinished left out: Fast/task-a/seed9" in aggregate
     assert (tmp_path / "out" / "task-a.png").stat().st_size > 1000
     rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()

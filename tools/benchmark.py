@@ -8,8 +8,9 @@ from their checkpoint, so the same command can be repeated until the sweep is co
         --extra="--dataset-id local/pointmaze/medium-planner-v0 --hidden-dim 64"
     python tools/benchmark.py ... --slurm --slurm-partition gpu      # the same runs as a SLURM array
 
-Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command line (command.txt), its output (log.txt), its
-TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker.
+Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command lines (command.txt: the first, then one per
+resume), its output (log.txt), its TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker;
+<out>/<method>/method.txt keeps the method's label for the report.
 """
 
 import glob
@@ -104,7 +105,9 @@ def execute(run, threads_per_run=1):
     checkpoint = run.checkpoint()
     if checkpoint:
         argv += ["--resume", os.path.abspath(checkpoint)]
-    Path(run.folder, "command.txt").write_text(shlex.join(argv) + "\n")
+    with open(os.path.join(run.folder, "command.txt"), "a") as file:  # the first line is the original command
+        file.write(shlex.join(argv) + "\n")
+    Path(run.folder, "..", "..", "method.txt").write_text(run.method + "\n")  # the label, for the report's legend
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
     with open(os.path.join(run.folder, "log.txt"), "a") as log:
         code = subprocess.run(argv, cwd=run.folder, stdout=log, stderr=subprocess.STDOUT, env=environment).returncode

@@ -55,6 +55,8 @@ def load_sweep(sweep, include_unfinished=False):
             unfinished.append(os.path.relpath(seed_dir, sweep))
             continue
         method, task = seed_dir.split(os.sep)[-3:-1]
+        label_file = os.path.join(sweep, method, "method.txt")  # the runner's label ("Online w/ HILP Skills")
+        method = open(label_file).read().strip() if os.path.exists(label_file) else method
         scalars = read_scalars(run_dirs[-1])
         if "eval/success_rate" not in scalars:
             continue
