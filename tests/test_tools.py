@@ -15,7 +15,7 @@ def make_dataset(dataset_id, seed, tmp_path):
     return explore.load_dataset(task, explore.make_env(task), dataset_id)
 
 
-def test_generator_is_deterministic_with_the_official_episode_structure(datasets, tmp_path):
+def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets, tmp_path):
     import minari
 
     first, second = make_dataset("test/gen/a-v0", 0, tmp_path), make_dataset("test/gen/b-v0", 0, tmp_path)
@@ -32,6 +32,14 @@ def test_generator_is_deterministic_with_the_official_episode_structure(datasets
     assert np.abs(first.actions).max() <= 1.0
     # continuing goals: the planner reaches many goals (reward 1 on arrival), and the data covers the whole maze
     assert first.rewards.sum() > 10
+    # infos: the goal in force at each action and whether the action reached it (the env's own flag would test the
+    # next goal, and the observation's desired_goal lags a switch by one step)
+    infos = episodes[0].infos
+    assert infos["goal"].shape == (1001, 2) and infos["success"].shape == (1001,)
+    np.testing.assert_array_equal(infos["success"][1:], episodes[0].rewards > 0)
+    switches = np.flatnonzero((infos["goal"][1:] != infos["goal"][:-1]).any(1))  # goal[t + 1] differs from goal[t]
+    assert len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()  # when reached
+    assert (episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]).all()  # stale (P6)
     cells = set(zip(*explore.maze_cell_of(explore.TASKS["pointmaze-umaze-v2"], first.observations[:, :2])))
     assert cells == {(1, 1), (1, 2), (1, 3), (2, 3), (3, 1), (3, 2), (3, 3)}
     eval_env = dataset.recover_environment(eval_env=True).unwrapped  # the task's start and goal, ending at the goal

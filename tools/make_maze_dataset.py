@@ -2,8 +2,11 @@
 
 A BFS waypoint planner over the maze cells steers a PD controller with Gaussian action noise; the goal is continuing
 (a new random goal cell whenever the current one is reached, like D4RL's maze2d and Minari's pointmaze data), and
-episodes have a fixed length. The planner works in cell space and hands an xy waypoint to an embodiment controller, so
-AntMaze needs only a new controller (a goal-reaching ant policy), not a new planner.
+episodes have a fixed length, all ending truncated: the episode structure of D4RL's antmaze "diverse" data (1000 x
+1000 steps), not Minari pointmaze's goal-to-goal segments, so skill segments and the offline buffer see the long
+trajectories SUPE was built on. infos/goal holds the goal in force at each step and infos/success whether it was
+reached. The planner works in cell space and hands an xy waypoint to an embodiment controller, so AntMaze needs only a
+new controller (a goal-reaching ant policy), not a new planner.
 
     python tools/make_maze_dataset.py --env pointmaze-medium-v2 --dataset-id local/pointmaze/medium-planner-v0
     python explore_baseline.py --env pointmaze-medium-v2 --dataset-id local/pointmaze/medium-planner-v0
@@ -136,16 +139,22 @@ def collect(args, task):
         observations = {key: np.empty((steps + 1, *value.shape)) for key, value in obs.items()}
         actions = np.empty((steps, 2), dtype=np.float32)
         rewards = np.empty(steps)
+        # infos, T+1 rows as Minari's: goal[t] is the goal in force when action t is taken (after a switch the
+        # observation's desired_goal is one step stale, P6); success[t + 1] says whether action t reached it
+        infos = {"goal": np.empty((steps + 1, 2)), "success": np.zeros(steps + 1, dtype=bool)}
         for key, value in obs.items():
             observations[key][0] = value
         for t in range(steps):
-            goal = env.unwrapped.goal.copy()  # the goal in force: after a switch obs still shows the old one (P6)
+            goal = infos["goal"][t] = env.unwrapped.goal.copy()
             action = controller.act(obs, planner.waypoint(obs["achieved_goal"], goal))
             actions[t] = np.clip(action + args.action_noise * rng.standard_normal(2), -1.0, 1.0)
             obs, rewards[t], _, _, _ = env.step(actions[t])
+            # not info["success"]: in continuing mode the env tests it against the next goal, already switched
+            infos["success"][t + 1] = np.linalg.norm(obs["achieved_goal"] - goal) <= 0.45
             goals_reached += int(not np.array_equal(env.unwrapped.goal, goal))
             for key, value in obs.items():
                 observations[key][t + 1] = value
+        infos["goal"][steps] = env.unwrapped.goal
         truncations = np.zeros(steps, dtype=bool)
         truncations[-1] = True
         episodes.append(
@@ -157,6 +166,7 @@ def collect(args, task):
                 rewards=list(rewards),
                 terminations=[False] * steps,
                 truncations=list(truncations),
+                infos=infos,
             )
         )
         done_steps = index * args.episode_length + steps
