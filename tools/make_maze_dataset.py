@@ -128,7 +128,7 @@ def collect(args, task):
     import minari.data_collector.episode_buffer as episode_buffer
 
     env = make_collection_env(task, args.episode_length)
-    planner = WaypointPlanner(task.maze_map, scale=1.0)
+    planner = WaypointPlanner(task.maze_map, scale=env.unwrapped.maze.maze_size_scaling)  # AntMaze: 4 m cells
     controller = PointController(args.kp, args.kd)
     rng = np.random.default_rng(args.seed)
     num_episodes = -(-args.num_steps // args.episode_length)
@@ -137,7 +137,7 @@ def collect(args, task):
         steps = min(args.episode_length, args.num_steps - index * args.episode_length)
         obs, _ = env.reset(seed=args.seed * 1_000_003 + index)
         observations = {key: np.empty((steps + 1, *value.shape)) for key, value in obs.items()}
-        actions = np.empty((steps, 2), dtype=np.float32)
+        actions = np.empty((steps, *env.action_space.shape), dtype=np.float32)
         rewards = np.empty(steps)
         # infos, T+1 rows as Minari's: goal[t] is the goal in force when action t is taken (after a switch the
         # observation's desired_goal is one step stale, P6); success[t + 1] says whether action t reached it
@@ -147,7 +147,7 @@ def collect(args, task):
         for t in range(steps):
             goal = infos["goal"][t] = env.unwrapped.goal.copy()
             action = controller.act(obs, planner.waypoint(obs["achieved_goal"], goal))
-            actions[t] = np.clip(action + args.action_noise * rng.standard_normal(2), -1.0, 1.0)
+            actions[t] = np.clip(action + args.action_noise * rng.standard_normal(actions.shape[1:]), -1.0, 1.0)
             obs, rewards[t], _, _, _ = env.step(actions[t])
             # not info["success"]: in continuing mode the env tests it against the next goal, already switched
             infos["success"][t + 1] = np.linalg.norm(obs["achieved_goal"] - goal) <= 0.45
