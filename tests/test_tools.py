@@ -102,6 +102,9 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     first, resumed = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
     assert "--resume" not in first and resumed == first + f" --resume {runs[1].checkpoint()}"
     assert runs[1].state() == "done" and (out / "Online" / "method.txt").read_text() == "Online\n"
+    # the same folders with other flags: refused with one line, nothing reruns
+    changed = subprocess.run([*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True)
+    assert changed.returncode == 1 and "2 run folders were started with other flags" in changed.stderr
 
 
 def test_runner_submits_through_submitit(tmp_path):

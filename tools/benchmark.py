@@ -77,6 +77,14 @@ class Run:
             return "done"
         return "resumable" if self.checkpoint() else "pending"
 
+    def changed(self):
+        """Whether this folder's run was started with other flags (its first command line, interpreter and repo aside)."""
+        command = os.path.join(self.folder, "command.txt")
+        if not os.path.exists(command):
+            return False
+        first = shlex.split(Path(command).read_text().splitlines()[0])
+        return os.path.basename(first[1]) != self.argv[0] or first[2:] != self.argv[1:]
+
     def checkpoint(self):
         found = sorted(glob.glob(os.path.join(self.folder, "runs", "*", "checkpoint.pt")))
         return found[-1] if found else None
@@ -119,6 +127,10 @@ def execute(run, threads_per_run=1):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     runs = expand(args)
+    changed = [run.folder for run in runs if run.changed()]
+    if changed:
+        raise SystemExit(f"error: {len(changed)} run folders were started with other flags (first: {changed[0]}/command.txt); "
+                         "delete them or pick another --out")  # fmt: skip
     todo = [run for run in runs if run.state() != "done"]
     for run in runs:
         print(f"{run.state():9s} {run.folder}  {shlex.join(run.argv)}")
