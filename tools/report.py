@@ -190,6 +190,9 @@ if __name__ == "__main__":
                    "> marks runs that never reached it (counted as the run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     aggregate = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
+    uneven = [m for m in methods if any((m, t) not in results for t in tasks)]
+    if uneven:  # an IQM over other tasks is not comparable: say so beside the table
+        status += f"; not every method has every task ({', '.join(uneven)} lack some): compare their rows with care"
     for method in methods:
         final = {t: np.array([r["success"][-1] for r in results[(method, t)]]) for t in tasks if (method, t) in results}
         average = {t: np.array([r["success"].mean() for r in results[(method, t)]]) for t in tasks if (method, t) in results}
