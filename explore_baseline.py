@@ -886,6 +886,8 @@ if __name__ == "__main__":
         episodes_per_video=args.eval_episodes,
     )
 
+    start_step = checkpoint["global_step"] if checkpoint else 0
+    purge_step = start_step or None  # a resumed run evaluates again at its checkpoint's step: that eval goes too
     # TRY NOT TO MODIFY: tracking
     # [shared:tracking] begin
     if args.track:
@@ -900,8 +902,7 @@ if __name__ == "__main__":
             save_code=True,
             resume="allow",
         )
-    start_step = checkpoint["global_step"] if checkpoint else 0
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step if start_step > 0 else None)  # drop the killed tail
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=purge_step)  # drop the killed tail
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(

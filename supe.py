@@ -1139,6 +1139,8 @@ if __name__ == "__main__":
         episodes_per_video=args.eval_episodes,
     )
 
+    start_step = checkpoint["global_step"] if checkpoint else 0
+    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
     # TRY NOT TO MODIFY: tracking
     # [shared:tracking] begin
     if args.track:
@@ -1153,9 +1155,7 @@ if __name__ == "__main__":
             save_code=True,
             resume="allow",
         )
-    start_step = checkpoint["global_step"] if checkpoint else 0
-    # drop the killed tail: what was logged at the checkpoint's step came before the checkpoint, so it stays
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=start_step + 1 if start_step > 0 else None)
+    writer = SummaryWriter(f"runs/{run_name}", purge_step=purge_step)  # drop the killed tail
     libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
     writer.add_text(
@@ -1251,7 +1251,6 @@ if __name__ == "__main__":
             "torch_rng": torch.get_rng_state(),
             "numpy_rng": np.random.get_state(),
             "first_goal_step": first_goal_step,
-            "next_eval": next_eval,  # skill steps jump past multiples of eval_frequency: not recomputable from the step
             "last_eval_success": last_eval_success,
             "visited_cells": sorted(visited_cells),
         }
@@ -1266,7 +1265,8 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
     start_time, last_print, needs_reset, global_step = time.time(), time.time(), True, start_step
-    next_eval = checkpoint["next_eval"] if checkpoint else 0
+    # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
+    next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
         (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
     )

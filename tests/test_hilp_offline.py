@@ -45,9 +45,10 @@ def test_online_with_hilp_skills_reuses_the_checkpoint(hilp_run, datasets, tmp_p
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(hilp_run, datasets, tmp_path):
-    # an evaluation (every 99 steps, at skill steps of 4) and an episode end both land at 200, the checkpoint's step
+    # an evaluation (every 200 steps) and an episode end both land at 200, the checkpoint's step, before the checkpoint
+    # is written: resuming must neither drop nor repeat them
     args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 200,
-            "--eval-frequency", 99, "--skill-checkpoint", hilp_run / "skills.pt"]  # fmt: skip
+            "--skill-checkpoint", hilp_run / "skills.pt"]  # fmt: skip
     run_script("hilp_offline.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
     full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}

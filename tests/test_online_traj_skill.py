@@ -37,8 +37,9 @@ def test_skills_are_interchangeable_with_supe(datasets, supe_run, tmp_path):
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
-    # an evaluation (every 99 steps, at skill steps of 4) and an episode end both land at 200, the checkpoint's step
-    args = ["--env", "antmaze-tiny-v0", *SKILL_TINY, "--checkpoint-frequency", 200, "--eval-frequency", 99,
+    # an evaluation (every 200 steps) and an episode end both land at 200, the checkpoint's step, before the checkpoint
+    # is written: resuming must neither drop nor repeat them
+    args = ["--env", "antmaze-tiny-v0", *SKILL_TINY, "--checkpoint-frequency", 200,
             "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
     run_script("online_traj_skill.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")

@@ -80,10 +80,10 @@ def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path)
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
-    # skill steps move 4 env steps at a time: with evaluations every 99 steps, one lands at 200, the checkpoint's step,
-    # just before the checkpoint; so does the end of an episode. Resuming must neither drop nor repeat them.
+    # an evaluation (every 200 steps) and an episode end both land at 200, the checkpoint's step, before the checkpoint
+    # is written: resuming must neither drop nor repeat them
     args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 200,
-            "--eval-frequency", 99, "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
+            "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
     run_script("supe.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
     full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}

@@ -102,9 +102,14 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     first, resumed = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
     assert "--resume" not in first and resumed == first + f" --resume {runs[1].checkpoint()}"
     assert runs[1].state() == "done" and (out / "Online" / "method.txt").read_text() == "Online\n"
-    # the same folders with other flags: refused with one line, nothing reruns
-    changed = subprocess.run([*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True)
+    # the same folders with other flags: refused with one line, nothing reruns; another checkpoint frequency is fine
+    commands = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
+    changed = subprocess.run([*command[:-2], f"--extra={TINY_EXPLORE} --learning-starts 50"], cwd=tmp_path,
+                             capture_output=True, text=True)  # fmt: skip
     assert changed.returncode == 1 and "2 run folders were started with other flags" in changed.stderr
+    assert (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text() == commands
+    same = subprocess.run([*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True)
+    assert same.returncode == 0 and "2 runs, 2 done, 0 to run" in same.stdout
 
 
 def test_runner_submits_through_submitit(tmp_path):
@@ -175,6 +180,9 @@ def test_seeds_are_aligned_by_env_step_not_by_index():
     runs = [run(1, [0, 1002, 2001, 3003], [0, 0.1, 0.2, 0.3]), run(2, [0, 1000, 3001], [0, 0.5, 0.9])]
     steps, success = report.align_seeds(runs)
     assert steps.tolist() == [0, 1001, 3002] and success.tolist() == [[0, 0.1, 0.3], [0, 0.5, 0.9]]
+    # a final eval off the grid (total 10,000 steps, evals every 3,000) keeps its own point
+    steps, success = report.align_seeds([run(1, [0, 3000, 6000, 9000, 10000], [0, 0.1, 0.2, 0.3, 0.4])] * 2)
+    assert steps.tolist() == [0, 3000, 6000, 9000, 10000] and success[1].tolist() == [0, 0.1, 0.2, 0.3, 0.4]
 
 
 def test_identical_censored_samples_tie_with_the_best():

@@ -9,7 +9,7 @@ from their checkpoint, so the same command can be repeated until the sweep is co
     python tools/benchmark.py ... --slurm --slurm-partition gpu      # the same runs as a SLURM array
 
 Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command lines (command.txt: the first, then one per
-resume), its output (log.txt), its TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker;
+restart), its output (log.txt), its TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker;
 <out>/<method>/method.txt keeps the method's label for the report.
 """
 
@@ -78,16 +78,30 @@ class Run:
         return "resumable" if self.checkpoint() else "pending"
 
     def changed(self):
-        """Whether this folder's run was started with other flags (its first command line, interpreter and repo aside)."""
+        """Whether this folder's run was started with other flags (its first command line; the interpreter, the script's
+        folder and the checkpoint frequency, which cannot change results, aside)."""
         command = os.path.join(self.folder, "command.txt")
-        if not os.path.exists(command):
+        lines = Path(command).read_text().splitlines() if os.path.exists(command) else []
+        if not lines:
             return False
-        first = shlex.split(Path(command).read_text().splitlines()[0])
-        return os.path.basename(first[1]) != self.argv[0] or first[2:] != self.argv[1:]
+        _, script, *flags = shlex.split(lines[0])
+        same_script = os.path.basename(script) == os.path.basename(self.argv[0])
+        return not same_script or strip_checkpointing(flags) != strip_checkpointing(self.argv[1:])
 
     def checkpoint(self):
         found = sorted(glob.glob(os.path.join(self.folder, "runs", "*", "checkpoint.pt")))
         return found[-1] if found else None
+
+
+def strip_checkpointing(flags):
+    """The flags without --checkpoint-frequency N."""
+    kept, skip = [], False
+    for flag in flags:
+        if skip or flag == "--checkpoint-frequency":
+            skip = not skip
+            continue
+        kept.append(flag)
+    return kept
 
 
 def expand(args):

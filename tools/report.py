@@ -16,6 +16,7 @@ import csv
 import glob
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import tyro
@@ -56,7 +57,7 @@ def load_sweep(sweep, include_unfinished=False):
             continue
         method, task = seed_dir.split(os.sep)[-3:-1]
         label_file = os.path.join(sweep, method, "method.txt")  # the runner's label ("Online w/ HILP Skills")
-        method = open(label_file).read().strip() if os.path.exists(label_file) else method
+        method = Path(label_file).read_text().strip() if os.path.exists(label_file) else method
         scalars = read_scalars(run_dirs[-1])
         if "eval/success_rate" not in scalars:
             continue
@@ -100,19 +101,20 @@ def differs(values, best_values):
 def align_seeds(runs):
     """The seeds' eval curves on one grid: (the seeds' mean env step of each point, [seed, point] success). A skill
     method evaluates at the first step past each multiple of the eval frequency (2500, 2502, 5003, ...), so every eval
-    is snapped to the nearest multiple of the median spacing; a point some seed lacks is dropped, never shifted."""
+    is snapped to the nearest quarter of the median spacing (a final eval off the grid keeps its own point); a point
+    some seed lacks is dropped, never shifted."""
     spacings = np.concatenate([np.diff(r["steps"]) for r in runs])
-    spacing = np.median(spacings) if len(spacings) else 1.0
+    spacing = np.median(spacings[spacings > 0]) if (spacings > 0).any() else 1.0
     columns = []
     for r in runs:
-        grid = np.round(r["steps"] / spacing).astype(int)
+        grid = np.round(r["steps"] / spacing * 4).astype(int)
         if len(np.unique(grid)) != len(grid):
             raise SystemExit(f"error: {r['method']}/{r['task']}/seed{r['seed']} evaluates more often than its other seeds "
                              f"(every ~{spacing:g} steps): report runs made with the same --eval-frequency")  # fmt: skip
         columns.append(dict(zip(grid, zip(r["steps"], r["success"]))))
     common = sorted(set.intersection(*(set(column) for column in columns)))
-    steps = np.array([[column[k][0] for k in common] for column in columns])
-    return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns])
+    steps = np.array([[column[k][0] for k in common] for column in columns], dtype=float).reshape(len(runs), -1)
+    return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns]).reshape(len(runs), -1)
 
 
 def first_goal_table(results, methods, tasks, resamples, rng):
@@ -153,6 +155,8 @@ def plot_task(task, results, methods, path, resamples, rng):
         if not runs:
             continue
         steps, success = align_seeds(runs)
+        if not len(steps):
+            continue
         mean, low, high = bootstrap_mean_ci(success, resamples, rng)
         axis.plot(steps, mean, color=f"C{index}", linewidth=2, label=f"{method} ({len(runs)} seeds)")
         axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.2, linewidth=0)
@@ -184,15 +188,15 @@ if __name__ == "__main__":
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
     finished = sum(len(runs) for runs in results.values())
     status = f"{finished} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
+    uneven = [m for m in methods if any((m, t) not in results for t in tasks)]
+    if uneven:  # an IQM over other tasks is not comparable: say so beside the table
+        status += f"; not every method has every task ({', '.join(uneven)} lack some): compare their IQMs with care"
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
         file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
                    "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds; "
                    "> marks runs that never reached it (counted as the run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     aggregate = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
-    uneven = [m for m in methods if any((m, t) not in results for t in tasks)]
-    if uneven:  # an IQM over other tasks is not comparable: say so beside the table
-        status += f"; not every method has every task ({', '.join(uneven)} lack some): compare their rows with care"
     for method in methods:
         final = {t: np.array([r["success"][-1] for r in results[(method, t)]]) for t in tasks if (method, t) in results}
         average = {t: np.array([r["success"].mean() for r in results[(method, t)]]) for t in tasks if (method, t) in results}
