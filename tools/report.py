@@ -158,7 +158,8 @@ def plot_task(task, results, methods, path, resamples, rng):
         if not len(steps):
             continue
         mean, low, high = bootstrap_mean_ci(success, resamples, rng)
-        axis.plot(steps, mean, color=f"C{index}", linewidth=2, label=f"{method} ({len(runs)} seeds)")
+        seeds = f"{len(runs)} seed" + ("s" if len(runs) != 1 else "")
+        axis.plot(steps, mean, color=f"C{index}", linewidth=2, label=f"{method} ({seeds})")
         axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.2, linewidth=0)
     axis.set_xlabel("env steps")
     axis.set_ylabel("eval success rate")
