@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2, the default goal)
-# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (every run under
-# ~20 min here, two at a time). Re-running resumes: finished runs are skipped, interrupted ones continue from their
-# checkpoints. Outputs docs/results/pointmaze_cpu_<maze>/ (curves, first-goal table, IQM, raw CSVs).
+# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (19-30 min per run
+# here, two at a time: about 4 h in all, so it spans sessions). Re-running resumes: finished runs are skipped,
+# interrupted ones continue from their checkpoints. Outputs docs/results/pointmaze_cpu_<maze>/ (curves, first-goal table, IQM, raw CSVs).
 #   MAZE=large TASKS="pointmaze-large-v2 pointmaze-large-v2-2" bash benchmark/pointmaze_cpu.sh   # SUPE's goals
 set -euo pipefail
 cd "$(dirname "$0")/.."
