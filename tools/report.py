@@ -194,8 +194,9 @@ if __name__ == "__main__":
         status += f"; not every method has every task ({', '.join(uneven)} lack some): compare their IQMs with care"
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
         file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
-                   "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds; "
-                   "> marks runs that never reached it (counted as the run length); bold: best or not different from "
+                   "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds (with "
+                   "few seeds the interval is about their range); > marks runs that never reached it (counted as the "
+                   "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     aggregate = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
     for method in methods:
