@@ -170,6 +170,17 @@ def resume_in_place(script, args, full_dir, cwd):
     return {tag: values for tag, values in read_scalars(run_dir).items() if tag not in TIMING_TAGS}
 
 
+def check_resume_at_an_episode_end(script, args, tmp_path, step=200):
+    """The skill scripts log an episode end and an evaluation at `step`, the checkpoint's step, before the checkpoint is
+    written (with an eval frequency dividing it): a run killed after it and resumed in its own folder must log exactly
+    what the uninterrupted run logged, neither dropping nor repeating those."""
+    run_script(script, *args, "--checkpoint-frequency", step, cwd=tmp_path / "full")
+    full_dir = only_run(tmp_path / "full")
+    full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
+    assert all(step in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
+    assert resume_in_place(script, [*args, "--checkpoint-frequency", step], full_dir, tmp_path / "resumed") == full
+
+
 def only_run(cwd):
     runs = sorted((Path(cwd) / "runs").iterdir())
     assert len(runs) == 1, runs

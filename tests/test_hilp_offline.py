@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import TIMING_TAGS, import_script, only_run, read_scalars, resume_in_place, run_script
+from conftest import check_resume_at_an_episode_end, import_script, only_run, read_scalars, run_script
 
 hilp_offline = import_script("hilp_offline")
 TINY = ["--offline-steps", 40, "--hilp-log-frequency", 20, "--hilp-batch-size", 64, "--hilp-hidden-dim", 16,
@@ -45,15 +45,9 @@ def test_online_with_hilp_skills_reuses_the_checkpoint(hilp_run, datasets, tmp_p
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(hilp_run, datasets, tmp_path):
-    # an evaluation (every 200 steps) and an episode end both land at 200, the checkpoint's step, before the checkpoint
-    # is written: resuming must neither drop nor repeat them
-    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 200,
-            "--skill-checkpoint", hilp_run / "skills.pt"]  # fmt: skip
-    run_script("hilp_offline.py", *args, cwd=tmp_path / "full")
-    full_dir = only_run(tmp_path / "full")
-    full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
-    assert all(200 in [step for step, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
-    assert resume_in_place("hilp_offline.py", args, full_dir, tmp_path / "resumed") == full
+    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--skill-checkpoint",
+            hilp_run / "skills.pt"]  # fmt: skip
+    check_resume_at_an_episode_end("hilp_offline.py", args, tmp_path)
 
 
 def test_goal_sampler():

@@ -2,7 +2,7 @@
 
 import math
 
-from conftest import SKILL_TINY, TIMING_TAGS, import_script, only_run, read_scalars, resume_in_place, run_script
+from conftest import SKILL_TINY, check_resume_at_an_episode_end, import_script, only_run, read_scalars, run_script
 
 online_traj_skill = import_script("online_traj_skill")
 
@@ -37,12 +37,5 @@ def test_skills_are_interchangeable_with_supe(datasets, supe_run, tmp_path):
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
-    # an evaluation (every 200 steps) and an episode end both land at 200, the checkpoint's step, before the checkpoint
-    # is written: resuming must neither drop nor repeat them
-    args = ["--env", "antmaze-tiny-v0", *SKILL_TINY, "--checkpoint-frequency", 200,
-            "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
-    run_script("online_traj_skill.py", *args, cwd=tmp_path / "full")
-    full_dir = only_run(tmp_path / "full")
-    full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
-    assert all(200 in [step for step, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
-    assert resume_in_place("online_traj_skill.py", args, full_dir, tmp_path / "resumed") == full
+    args = ["--env", "antmaze-tiny-v0", *SKILL_TINY, "--skill-checkpoint", supe_run / "skills.pt"]
+    check_resume_at_an_episode_end("online_traj_skill.py", args, tmp_path)
