@@ -192,3 +192,65 @@ def test_identical_censored_samples_tie_with_the_best():
     assert report.differs(censored, np.array([1_000.0, 1_000.0, 1_000.0]))
     assert report.differs(np.array([5_000.0, 5_100.0, 5_200.0]), np.array([1_000.0, 1_100.0, 1_200.0]))
     assert not report.differs(np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0]))
+
+
+def import_probe():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hilp_skill_probe", REPO / "benchmark" / "hilp_skill_probe.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_hilp_probe_distances_and_rank_correlation():
+    probe = import_probe()
+    task = explore.TASKS["pointmaze-umaze-v2"]
+    distance = probe.cell_distances(task.maze_map, (1, 1))
+    assert distance[(1, 3)] == 2 and distance[(3, 1)] == 6  # around the U, not through its wall
+    assert len(distance) == sum(cell != 1 for row in task.maze_map for cell in row)
+    values = np.array([3.0, 1.0, 2.0, 5.0])
+    assert probe.spearman(values, values**3) == 1.0 and probe.spearman(values, -values) == -1.0
+    assert np.isclose(probe.spearman(np.array([1.0, 2.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0, 4.0])), np.sqrt(0.9))
+
+
+def test_hilp_probe_zero_shot_follows_the_goal_direction():
+    import torch
+
+    probe = import_probe()
+    task = probe.hilp_script.TASKS["pointmaze-tiny-v0"]
+
+    class StraightToGoal:  # phi = xy and skill z executed as the action: reaches any goal in an open corridor
+        def represent(self, obs):
+            return obs[..., :2]
+
+        def act(self, obs, skill, generator=None):
+            return skill
+
+    class Still(StraightToGoal):
+        def act(self, obs, skill, generator=None):
+            return torch.zeros_like(skill)
+
+    assert probe.zero_shot_probe(StraightToGoal(), task, num_episodes=3, seed=0) == 1.0
+    assert probe.zero_shot_probe(Still(), task, num_episodes=3, seed=0) == 0.0
+
+
+def test_hilp_probe_end_to_end(datasets, tmp_path):
+    data = ["--dataset-id", datasets["pointmaze_id"]]
+    subprocess.run([sys.executable, str(REPO / "hilp_offline.py"), "--env", "pointmaze-umaze-v2", *data, "--offline-steps",
+                    "40", "--hilp-batch-size", "64", "--hilp-hidden-dim", "16", "--total-timesteps", "0"], check=True,
+                   cwd=tmp_path, capture_output=True)  # fmt: skip
+    (skills,) = tmp_path.glob("runs/*/skills.pt")
+    probe, out = [sys.executable, str(REPO / "benchmark" / "hilp_skill_probe.py")], tmp_path / "probe.md"
+    subprocess.run([*probe, "--env", "pointmaze-umaze-v2", *data, "--skill-checkpoints", str(skills), "--num-pairs", "300",
+                    "--num-episodes", "1", "--out", str(out)], check=True, cwd=tmp_path, capture_output=True)  # fmt: skip
+    rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| ") and "---" not in line]
+    assert [row[0].strip() for row in rows[1:]] == ["untrained", str(skills)]
+    assert all(-1 <= float(row[1]) <= 1 and 0 <= float(row[2]) <= 1 for row in rows[1:])
+    wrong_maze = subprocess.run(
+        [*probe, "--env", "pointmaze-medium-v2", *data, "--skill-checkpoints", str(skills)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert wrong_maze.returncode == 2 and "another maze" in wrong_maze.stderr

@@ -1,0 +1,146 @@
+"""How good are pretrained HILP skills on their own? Two probes of a skills.pt, with an untrained HILP as the floor.
+
+1. Distance: Spearman rank correlation between the Hilbert distance ||phi(s) - phi(g)|| and the maze's shortest-path
+   distance (BFS over cells) for random pairs of dataset states. HILP's value is -||phi(s) - phi(g)||, so a
+   representation that has learned the maze ranks far pairs far.
+2. Zero-shot goal reaching: HILP's own test-time rule, skill z = unit(phi(g) - phi(s)) at every step, on the eval
+   env's goal (goal observation: its xy with zero velocity). Success rate over the eval episodes.
+
+    python benchmark/hilp_skill_probe.py --env pointmaze-medium-v2 --dataset-id local/pointmaze/medium-planner-v0 \
+        --skill-checkpoints runs/pointmaze_cpu_skills_medium/hilp_offline/seed{1,2,3}/skills.pt
+"""
+
+import os
+import sys
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import tyro
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import hilp_offline as hilp_script  # noqa: E402
+
+
+@dataclass
+class Args:
+    skill_checkpoints: tuple[str, ...]
+    """skills.pt files made by hilp_offline.py for this maze"""
+    env: str = "pointmaze-medium-v2"
+    """the task whose maze and eval goal are probed (a point maze)"""
+    dataset_id: str = "local/pointmaze/medium-planner-v0"
+    """the dataset whose states are paired for the distance probe"""
+    num_pairs: int = 5000
+    """random state pairs of the distance probe"""
+    num_episodes: int = 10
+    """eval episodes of the zero-shot probe"""
+    seed: int = 1
+    """seed of the pairs, the untrained HILP and the episodes"""
+    out: str = ""
+    """also write the table to this markdown file"""
+
+
+def cell_distances(maze_map, source):
+    """Shortest-path length in cells from `source` to every free cell (BFS, 4-connected)."""
+    distance, queue = {source: 0}, deque([source])
+    while queue:
+        row, col = queue.popleft()
+        for step_row, step_col in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            cell = (row + step_row, col + step_col)
+            if maze_map[cell[0]][cell[1]] != 1 and cell not in distance:
+                distance[cell] = distance[(row, col)] + 1
+                queue.append(cell)
+    return distance
+
+
+def spearman(a, b):
+    """Spearman rank correlation (average ranks for ties)."""
+
+    def ranks(x):
+        order = np.argsort(x, kind="stable")
+        rank = np.empty(len(x))
+        rank[order] = np.arange(len(x))
+        for value in np.unique(x):  # ties share their mean rank
+            tied = x == value
+            rank[tied] = rank[tied].mean()
+        return rank
+
+    return float(np.corrcoef(ranks(np.asarray(a)), ranks(np.asarray(b)))[0, 1])
+
+
+@torch.no_grad()
+def distance_probe(hilp, task, observations, num_pairs, rng):
+    first, second = rng.integers(0, len(observations), (2, num_pairs))
+    rows, cols = hilp_script.maze_cell_of(task, observations[:, :2])
+    cells = list(zip(rows.tolist(), cols.tolist()))
+    tables = {cells[i]: cell_distances(task.maze_map, cells[i]) for i in set(first.tolist())}  # one BFS per source cell
+    maze_distance = np.array([tables[cells[i]][cells[j]] for i, j in zip(first, second)])
+    phi = hilp.represent(torch.as_tensor(observations))
+    hilbert_distance = (phi[first] - phi[second]).norm(dim=-1).numpy()
+    return spearman(hilbert_distance, maze_distance)
+
+
+@torch.no_grad()
+def zero_shot_probe(hilp, task, num_episodes, seed):
+    env = hilp_script.make_env(task, eval_env=True)
+    generator = torch.Generator().manual_seed(seed)
+
+    def policy(obs, step):
+        if step == 0:  # the goal of this episode, drawn at reset
+            goal = np.zeros_like(obs)
+            goal[:2] = env.unwrapped.goal
+            policy.goal_phi = hilp.represent(torch.as_tensor(goal)[None])
+        obs = torch.as_tensor(obs)[None]
+        skill = hilp_script.unit_skill(policy.goal_phi - hilp.represent(obs))
+        return hilp.act(obs, skill, generator)[0].numpy()
+
+    _, _, successes = hilp_script.evaluate(task, env, policy, num_episodes, seed)
+    env.close()
+    return float(successes.mean())
+
+
+def load_hilp(path, task, trained=True):
+    """The HILP of a skills.pt; with trained=False, the same shapes with fresh random weights (the probes' floor)."""
+    settings = torch.load(path, map_location="cpu", weights_only=True)["settings"]
+    shapes = [settings[key] for key in ("obs_dim", "action_dim", "hilp_hidden_dim", "skill_dim")]
+    hilp = hilp_script.HILP(*shapes)
+    if trained:
+        hilp_script.load_skills(path, hilp, {"skill_maze": hilp_script.skill_maze(task)})
+    return hilp.eval()
+
+
+def main(args):
+    task = hilp_script.TASKS.get(args.env)
+    if task is None or task.domain != "pointmaze":
+        point_mazes = [name for name, task in hilp_script.TASKS.items() if task.domain == "pointmaze"]
+        hilp_script.fail(f"--env must be a point maze, one of: {', '.join(point_mazes)}")
+    env = hilp_script.make_env(task)
+    dataset = hilp_script.load_dataset(task, env, args.dataset_id)
+    env.close()
+    rows, floor = [], ("untrained", args.skill_checkpoints[0], False)
+    for name, path, trained in [floor] + [(path, path, True) for path in args.skill_checkpoints]:
+        torch.manual_seed(args.seed)
+        hilp = load_hilp(path, task, trained)
+        rho = distance_probe(hilp, task, dataset.observations, args.num_pairs, np.random.default_rng(args.seed))
+        success = zero_shot_probe(hilp, task, args.num_episodes, args.seed)
+        rows.append((name, rho, success))
+        print(f"{name}: distance rank correlation {rho:.3f}, zero-shot success {success:.2f}", flush=True)
+    table = [
+        f"HILP skills on {args.env}: Spearman correlation of ||phi(s) - phi(g)|| with the maze distance "
+        f"({args.num_pairs} dataset pairs), and zero-shot goal reaching with z = unit(phi(g) - phi(s)) "
+        f"({args.num_episodes} eval episodes).",
+        "",
+        "| skills | distance rank correlation | zero-shot success |",
+        "|---|---|---|",
+        *(f"| {name} | {rho:.3f} | {success:.2f} |" for name, rho, success in rows),
+        "",
+        "Command: `python benchmark/hilp_skill_probe.py " + " ".join(sys.argv[1:]) + "`",
+    ]
+    if args.out:
+        with open(args.out, "w") as file:
+            file.write("\n".join(table) + "\n")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
