@@ -3,10 +3,12 @@
 1. Distance: Spearman rank correlation between the Hilbert distance ||phi(s) - phi(g)|| and the maze's shortest-path
    distance (BFS over cells) for random pairs of dataset states. HILP's value is -||phi(s) - phi(g)||, so a
    representation that has learned the maze ranks far pairs far.
-2. Zero-shot goal reaching: HILP's own test-time rule, skill z = unit(phi(g) - phi(s)) at every step, on the eval
-   env's goal (goal observation: its xy with zero velocity). Success rate over the eval episodes.
+2. Zero-shot goal reaching: skill z = unit(phi(g) - phi(s)) at every step, on the eval env's goal (goal observation:
+   its xy with zero velocity), success rate over the eval episodes. Twice: with the actor's mean clipped to [-1, 1]
+   (HILP's own goal-reaching evaluation, temperature 0) and with sampled actions (what the HILP methods execute online).
 
-    python benchmark/hilp_skill_probe.py --env pointmaze-medium-v2 --dataset-id local/pointmaze/medium-planner-v0 \
+    MINARI_DATASETS_PATH=runs/datasets python benchmark/hilp_skill_probe.py --env pointmaze-medium-v2 \
+        --dataset-id local/pointmaze/medium-planner-v0 --num-episodes 20 \
         --skill-checkpoints runs/pointmaze_cpu_skills_medium/hilp_offline/seed{1,2,3}/skills.pt
 """
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import tyro
+from scipy.stats import spearmanr
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 import hilp_offline as hilp_script  # noqa: E402
@@ -54,46 +57,34 @@ def cell_distances(maze_map, source):
     return distance
 
 
-def spearman(a, b):
-    """Spearman rank correlation (average ranks for ties)."""
-
-    def ranks(x):
-        order = np.argsort(x, kind="stable")
-        rank = np.empty(len(x))
-        rank[order] = np.arange(len(x))
-        for value in np.unique(x):  # ties share their mean rank
-            tied = x == value
-            rank[tied] = rank[tied].mean()
-        return rank
-
-    return float(np.corrcoef(ranks(np.asarray(a)), ranks(np.asarray(b)))[0, 1])
-
-
 @torch.no_grad()
 def distance_probe(hilp, task, observations, num_pairs, rng):
-    first, second = rng.integers(0, len(observations), (2, num_pairs))
-    rows, cols = hilp_script.maze_cell_of(task, observations[:, :2])
-    cells = list(zip(rows.tolist(), cols.tolist()))
-    tables = {cells[i]: cell_distances(task.maze_map, cells[i]) for i in set(first.tolist())}  # one BFS per source cell
-    maze_distance = np.array([tables[cells[i]][cells[j]] for i, j in zip(first, second)])
-    phi = hilp.represent(torch.as_tensor(observations))
-    hilbert_distance = (phi[first] - phi[second]).norm(dim=-1).numpy()
-    return spearman(hilbert_distance, maze_distance)
+    """Spearman correlation of ||phi(s) - phi(g)|| with the BFS maze distance over random dataset pairs (s, g)."""
+    pairs = rng.integers(0, len(observations), (2, num_pairs))
+    rows, cols = hilp_script.maze_cell_of(task, observations[pairs.ravel(), :2])
+    first_cells, second_cells = np.stack([rows, cols], -1).reshape(2, num_pairs, 2).tolist()
+    tables = {tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells}  # one BFS per source cell
+    maze_distance = [tables[tuple(a)][tuple(b)] for a, b in zip(first_cells, second_cells)]
+    first, second = (hilp.represent(torch.as_tensor(observations[index])) for index in pairs)
+    return float(spearmanr((first - second).norm(dim=-1).numpy(), maze_distance).statistic)
 
 
 @torch.no_grad()
-def zero_shot_probe(hilp, task, num_episodes, seed):
+def zero_shot_probe(hilp, task, num_episodes, seed, sample):
+    """Success rate of goal reaching with z = unit(phi(g) - phi(s)), acting with the mean or with samples."""
     env = hilp_script.make_env(task, eval_env=True)
     generator = torch.Generator().manual_seed(seed)
+    goal_phi = [None]  # the episode's goal, read after its reset
 
     def policy(obs, step):
-        if step == 0:  # the goal of this episode, drawn at reset
+        if step == 0:
             goal = np.zeros_like(obs)
             goal[:2] = env.unwrapped.goal
-            policy.goal_phi = hilp.represent(torch.as_tensor(goal)[None])
+            goal_phi[0] = hilp.represent(torch.as_tensor(goal)[None])
         obs = torch.as_tensor(obs)[None]
-        skill = hilp_script.unit_skill(policy.goal_phi - hilp.represent(obs))
-        return hilp.act(obs, skill, generator)[0].numpy()
+        skill = hilp_script.unit_skill(goal_phi[0] - hilp.represent(obs))
+        action = hilp.act(obs, skill, generator) if sample else hilp.actor(obs, skill)[0].clamp(-1.0, 1.0)
+        return action[0].numpy()
 
     _, _, successes = hilp_script.evaluate(task, env, policy, num_episodes, seed)
     env.close()
@@ -123,19 +114,23 @@ def main(args):
         torch.manual_seed(args.seed)
         hilp = load_hilp(path, task, trained)
         rho = distance_probe(hilp, task, dataset.observations, args.num_pairs, np.random.default_rng(args.seed))
-        success = zero_shot_probe(hilp, task, args.num_episodes, args.seed)
-        rows.append((name, rho, success))
-        print(f"{name}: distance rank correlation {rho:.3f}, zero-shot success {success:.2f}", flush=True)
+        mean, sampled = (zero_shot_probe(hilp, task, args.num_episodes, args.seed, sample) for sample in (False, True))
+        rows.append((name, rho, mean, sampled))
+        print(f"{name}: distance rank correlation {rho:.3f}, zero-shot success {mean:.2f} (mean), {sampled:.2f} (sampled)")
+    datasets_path = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+    if os.path.isabs(datasets_path) and datasets_path.startswith(os.getcwd() + os.sep):
+        datasets_path = os.path.relpath(datasets_path)
     table = [
         f"HILP skills on {args.env}: Spearman correlation of ||phi(s) - phi(g)|| with the maze distance "
         f"({args.num_pairs} dataset pairs), and zero-shot goal reaching with z = unit(phi(g) - phi(s)) "
-        f"({args.num_episodes} eval episodes).",
+        f"({args.num_episodes} eval episodes): acting with the actor's mean (HILP's evaluation) and with samples (the HILP "
+        "methods' low level online).",
         "",
-        "| skills | distance rank correlation | zero-shot success |",
-        "|---|---|---|",
-        *(f"| {name} | {rho:.3f} | {success:.2f} |" for name, rho, success in rows),
+        "| skills | distance rank correlation | zero-shot success, mean action | zero-shot success, sampled action |",
+        "|---|---|---|---|",
+        *(f"| {name} | {rho:.3f} | {mean:.2f} | {sampled:.2f} |" for name, rho, mean, sampled in rows),
         "",
-        "Command: `python benchmark/hilp_skill_probe.py " + " ".join(sys.argv[1:]) + "`",
+        f"Command: `MINARI_DATASETS_PATH={datasets_path} python benchmark/hilp_skill_probe.py {' '.join(sys.argv[1:])}`",
     ]
     if args.out:
         with open(args.out, "w") as file:

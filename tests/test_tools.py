@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from conftest import REPO, explore
 
 
@@ -203,36 +204,52 @@ def import_probe():
     return module
 
 
-def test_hilp_probe_distances_and_rank_correlation():
+def test_hilp_probe_maze_distances():
     probe = import_probe()
     task = explore.TASKS["pointmaze-umaze-v2"]
     distance = probe.cell_distances(task.maze_map, (1, 1))
     assert distance[(1, 3)] == 2 and distance[(3, 1)] == 6  # around the U, not through its wall
     assert len(distance) == sum(cell != 1 for row in task.maze_map for cell in row)
-    values = np.array([3.0, 1.0, 2.0, 5.0])
-    assert probe.spearman(values, values**3) == 1.0 and probe.spearman(values, -values) == -1.0
-    assert np.isclose(probe.spearman(np.array([1.0, 2.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0, 4.0])), np.sqrt(0.9))
 
 
-def test_hilp_probe_zero_shot_follows_the_goal_direction():
+@pytest.mark.parametrize("sample", [False, True])
+def test_hilp_probe_zero_shot_steers_by_phi_of_goal_minus_phi_of_state(sample):
     import torch
 
     probe = import_probe()
-    task = probe.hilp_script.TASKS["pointmaze-tiny-v0"]
+    # the goal lies left of the start at x > 0: a rule that ignored phi(s) (z = unit(phi(g))) would steer into the wall
+    corridor = ((1,) * 6, (1, 0, 0, "g", "r", 1), (1,) * 6)
+    task = probe.hilp_script.Task("corridor", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
 
-    class StraightToGoal:  # phi = xy and skill z executed as the action: reaches any goal in an open corridor
+    class StraightToGoal:  # phi = xy and the skill executed as the action: reaches the goal of an open corridor
+        def __init__(self):
+            self.seen = []
+
         def represent(self, obs):
+            self.seen.extend(obs.tolist())
             return obs[..., :2]
+
+        def actor(self, obs, skill):
+            return skill, None
 
         def act(self, obs, skill, generator=None):
             return skill
 
     class Still(StraightToGoal):
+        def actor(self, obs, skill):
+            return torch.zeros_like(skill), None
+
         def act(self, obs, skill, generator=None):
             return torch.zeros_like(skill)
 
-    assert probe.zero_shot_probe(StraightToGoal(), task, num_episodes=3, seed=0) == 1.0
-    assert probe.zero_shot_probe(Still(), task, num_episodes=3, seed=0) == 0.0
+    steering = StraightToGoal()
+    assert probe.zero_shot_probe(steering, task, num_episodes=3, seed=0, sample=sample) == 1.0
+    assert probe.zero_shot_probe(Still(), task, num_episodes=3, seed=0, sample=sample) == 0.0
+    env = probe.hilp_script.make_env(task, eval_env=True)  # each episode's goal, read after its own reset
+    for episode in range(3):
+        env.reset(seed=probe.hilp_script.episode_seed(0, episode))
+        goal = np.float32([*env.unwrapped.goal, 0.0, 0.0]).tolist()
+        assert goal in steering.seen, f"episode {episode} did not steer to its own goal"
 
 
 def test_hilp_probe_end_to_end(datasets, tmp_path):
