@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2, the default goal)
-# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (19-30 min per run
+# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (15-30 min per run
 # here, two at a time: about 4 h in all, so it spans sessions). Re-running resumes: finished runs are skipped,
 # interrupted ones continue from their checkpoints. Outputs docs/results/pointmaze_cpu_<maze>/ (curves, first-goal table, IQM, raw CSVs).
 #   MAZE=large TASKS="pointmaze-large-v2 pointmaze-large-v2-2" bash benchmark/pointmaze_cpu.sh   # SUPE's goals
@@ -47,4 +47,4 @@ python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS -
   "Online w/ HILP Skills=hilp_offline.py $SKILLS $HILP --offline-ratio 0 --no-rnd-offline" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
-python tools/report.py --sweep $OUT --out docs/results/pointmaze_cpu_$MAZE
+python tools/report.py --sweep runs/pointmaze_cpu_$MAZE --out docs/results/pointmaze_cpu_$MAZE  # relative: the tables name it
