@@ -263,7 +263,7 @@ def test_hilp_probe_end_to_end(datasets, tmp_path):
                     "--num-episodes", "1", "--out", str(out)], check=True, cwd=tmp_path, capture_output=True)  # fmt: skip
     rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| ") and "---" not in line]
     assert [row[0].strip() for row in rows[1:]] == ["untrained", str(skills)]
-    assert all(-1 <= float(row[1]) <= 1 and 0 <= float(row[2]) <= 1 for row in rows[1:])
+    assert all(-1 <= float(row[1]) <= 1 and all(0 <= float(x) <= 1 for x in row[2:]) for row in rows[1:])
     wrong_maze = subprocess.run(
         [*probe, "--env", "pointmaze-medium-v2", *data, "--skill-checkpoints", str(skills)],
         cwd=tmp_path,

@@ -94,13 +94,13 @@ class Run:
 
 
 def strip_checkpointing(flags):
-    """The flags without --checkpoint-frequency N."""
-    kept, skip = [], False
+    """The flags without --checkpoint-frequency N (or =N)."""
+    kept, flags = [], iter(flags)
     for flag in flags:
-        if skip or flag == "--checkpoint-frequency":
-            skip = not skip
-            continue
-        kept.append(flag)
+        if flag == "--checkpoint-frequency":
+            next(flags, None)  # and its value
+        elif not flag.startswith("--checkpoint-frequency="):
+            kept.append(flag)
     return kept
 
 
