@@ -170,15 +170,17 @@ def resume_in_place(script, args, full_dir, cwd):
     return {tag: values for tag, values in read_scalars(run_dir).items() if tag not in TIMING_TAGS}
 
 
-def check_resume_at_an_episode_end(script, args, tmp_path, step=200):
-    """The skill scripts log an episode end and an evaluation at `step`, the checkpoint's step, before the checkpoint is
-    written (with an eval frequency dividing it): a run killed after it and resumed in its own folder must log exactly
-    what the uninterrupted run logged, neither dropping nor repeating those."""
-    run_script(script, *args, "--checkpoint-frequency", step, cwd=tmp_path / "full")
+def check_resume_at_an_episode_end(script, args, tmp_path):
+    """The skill scripts log an episode end and an evaluation at env step 200, the checkpoint's step, before the
+    checkpoint is written: evaluations every 99 steps at skill steps of 4 land at 200, past the multiple 198, so the
+    resumed run must also work out its next evaluation (297) itself. A run killed after the checkpoint and resumed in
+    its own folder must log exactly what the uninterrupted run logged, neither dropping nor repeating anything."""
+    args = [*args, "--checkpoint-frequency", 200, "--eval-frequency", 99]
+    run_script(script, *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
     full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
-    assert all(step in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
-    assert resume_in_place(script, [*args, "--checkpoint-frequency", step], full_dir, tmp_path / "resumed") == full
+    assert all(200 in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
+    assert resume_in_place(script, args, full_dir, tmp_path / "resumed") == full
 
 
 def only_run(cwd):
