@@ -1,0 +1,437 @@
+"""Train a directional ant policy on the D4RL ant: the low-level expert behind locally made AntMaze data.
+
+This follows how OGBench made its antmaze datasets (data_gen_scripts/main_sac.py with `online-ant-xy-v0`): SAC on
+the D4RL-physics ant (OGBench's online ant: timestep 0.02, gear 30, dt 0.1), rewarded by the displacement of the torso
+along a commanded unit direction z in the plane, z resampled every 100 steps and appended to the 27-dim body state
+(the ant's own xy is not observed). Episodes last 1000 steps and end early when the torso leaves the healthy height
+range [0.2, 1.0]. OGBench's recipe: 400k env steps, one update per step after 10k random steps, 256x256 GELU networks,
+lr 1e-4, batch 256, gamma 0.99, tau 0.005, target entropy -0.5 * dim(A), min of two critics.
+
+The maze data generator (`tools/make_maze_dataset.py`) then steers it: z points from the ant to the next BFS waypoint.
+
+    python tools/train_ant_expert.py --out-dir runs/ant_expert               # about 2 h on one core
+    python tools/train_ant_expert.py --out-dir runs/ant_expert --resume      # after an interruption
+
+It runs on one thread (a second thread makes small-batch updates slower on a shared CPU), checkpoints at the first
+episode end after every `--checkpoint-frequency` steps (networks, optimiser, replay buffer and every RNG), and a
+resumed run continues exactly as the uninterrupted one would. The final actor is written to `<out-dir>/actor.pt`.
+"""
+
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+CHECKPOINT_KIND = "ant_expert_sac"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class Args:
+    out_dir: str = "runs/ant_expert"
+    """folder for the TensorBoard logs, checkpoint.pt and the final actor.pt"""
+    resume: bool = False
+    """continue from <out-dir>/checkpoint.pt (the other flags must match the checkpoint's)"""
+    seed: int = 0
+    """seed of the networks, the env, the directions and the replay sampling"""
+    total_timesteps: int = 400_000
+    """env steps (one SAC update per step after --learning-starts)"""
+    learning_starts: int = 10_000
+    """uniform random actions for this many steps before the first update"""
+    hidden_dim: int = 256
+    """width of the two hidden layers of actor and critics"""
+    learning_rate: float = 1e-4
+    """Adam learning rate of actor, critics and temperature"""
+    batch_size: int = 256
+    """minibatch size of each update"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.005
+    """Polyak rate of the target critics"""
+    target_entropy_scale: float = 0.5
+    """the target entropy is -scale * dim(A)"""
+    direction_interval: int = 100
+    """steps between two commanded directions"""
+    episode_length: int = 1000
+    """steps per episode (an episode ends earlier if the ant falls)"""
+    checkpoint_frequency: int = 20_000
+    """checkpoint at the first episode end after every this many steps"""
+    eval_frequency: int = 50_000
+    """evaluate the deterministic actor every this many steps"""
+    eval_episodes: int = 5
+    """episodes per evaluation (with and without the dataset's action noise)"""
+    eval_action_noise: float = 0.2
+    """std of the Gaussian action noise of the noisy evaluation (the maze datasets' level)"""
+    log_frequency: int = 5_000
+    """steps between two loss logs and progress lines"""
+
+
+def fail(message):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def check_args(args):
+    positive = ["total_timesteps", "hidden_dim", "batch_size", "direction_interval", "episode_length"]
+    positive += ["checkpoint_frequency", "eval_frequency", "log_frequency", "learning_rate"]
+    for name in positive:
+        if not getattr(args, name) > 0:
+            fail(f"--{name.replace('_', '-')} {getattr(args, name)}: must be > 0")
+    for name in ["gamma", "tau"]:
+        if not 0 < getattr(args, name) <= 1:
+            fail(f"--{name} {getattr(args, name)}: must be in (0, 1]")
+    if not 0 <= args.learning_starts < args.total_timesteps:
+        fail(f"--learning-starts {args.learning_starts}: must be in [0, --total-timesteps)")
+    if args.learning_starts < args.batch_size and args.learning_starts > 0:
+        fail(f"--learning-starts {args.learning_starts}: must be at least --batch-size ({args.batch_size})")
+    if args.eval_episodes < 1 or args.eval_action_noise < 0 or args.target_entropy_scale < 0:
+        fail("--eval-episodes must be >= 1, --eval-action-noise and --target-entropy-scale >= 0")
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The task: walk along a commanded direction
+
+
+class DirectionalAnt(gym.Wrapper):
+    """Observation = body state (27) ++ unit direction z (2); reward = torso displacement along z per step."""
+
+    def __init__(self, env, interval, seed):
+        super().__init__(env)
+        self.interval = interval
+        self.rng = np.random.default_rng(seed)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.observation_space.shape[0] + 2,), np.float64)
+
+    def new_direction(self):
+        angle = self.rng.uniform(0, 2 * np.pi)
+        self.direction = np.array([np.cos(angle), np.sin(angle)])
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        self.steps = 0
+        self.new_direction()
+        return np.concatenate([observation, self.direction]), info
+
+    def step(self, action):
+        xy_before = self.unwrapped.data.qpos[:2].copy()
+        observation, _, terminated, truncated, info = self.env.step(action)
+        displacement = self.unwrapped.data.qpos[:2] - xy_before
+        reward = float(displacement @ self.direction)
+        info["speed_along_direction"] = reward / self.unwrapped.dt
+        info["flipped"] = upside_down(self.unwrapped.data)
+        self.steps += 1
+        if self.steps % self.interval == 0:
+            self.new_direction()
+        return np.concatenate([observation, self.direction]), reward, terminated, truncated, info
+
+
+def upside_down(data):
+    """True when the torso's up axis points below the horizon (the z-z entry of its rotation matrix is negative)."""
+    return bool(data.xmat[1, 8] < 0)
+
+
+def make_ant(episode_length, direction_interval, seed):
+    import ogbench.online_locomotion  # noqa: F401  (registers online-ant-v0, the D4RL-physics ant)
+
+    env = gym.make("online-ant-v0", max_episode_steps=episode_length)
+    return DirectionalAnt(env, direction_interval, seed)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# SAC (OGBench's variant: one optimiser step for critics, actor and temperature, all computed from the same parameters)
+
+
+def mlp(in_dim, hidden_dim, out_dim=None):
+    layers = [nn.Linear(in_dim, hidden_dim), nn.GELU(), nn.Linear(hidden_dim, hidden_dim), nn.GELU()]
+    if out_dim is not None:
+        layers.append(nn.Linear(hidden_dim, out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):  # variance scaling 1.0, fan_avg, uniform (flax's default_init in OGBench)
+            nn.init.xavier_uniform_(layer.weight)
+            nn.init.zeros_(layer.bias)
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Tanh-squashed Gaussian with a state-dependent std; the heads start small (scale 0.01) as in OGBench."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.trunk = mlp(obs_dim, hidden_dim)
+        self.mean = nn.Linear(hidden_dim, action_dim)
+        self.log_std = nn.Linear(hidden_dim, action_dim)
+        for head in (self.mean, self.log_std):
+            nn.init.xavier_uniform_(head.weight, gain=0.1)  # variance scaling 0.01 -> gain sqrt(0.01)
+            nn.init.zeros_(head.bias)
+
+    def forward(self, obs):
+        hidden = self.trunk(obs)
+        return self.mean(hidden), self.log_std(hidden).clamp(-5.0, 2.0)
+
+    def sample(self, obs):
+        mean, log_std = self(obs)
+        std = log_std.exp()
+        pre_tanh = mean + std * torch.randn_like(mean)
+        action = torch.tanh(pre_tanh)
+        log_prob = (-0.5 * ((pre_tanh - mean) / std) ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+        log_prob = log_prob - (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)  # tanh's Jacobian
+        return action, log_prob
+
+    @torch.no_grad()
+    def act(self, obs):
+        """The deterministic action (the mode, tanh of the mean), as OGBench's generators use it."""
+        return torch.tanh(self(torch.as_tensor(obs, dtype=torch.float32))[0]).numpy()
+
+
+class TwinCritic(nn.Module):
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.q1 = mlp(obs_dim + action_dim, hidden_dim, 1)
+        self.q2 = mlp(obs_dim + action_dim, hidden_dim, 1)
+
+    def forward(self, obs, action):
+        obs_action = torch.cat([obs, action], -1)
+        return torch.stack([self.q1(obs_action).squeeze(-1), self.q2(obs_action).squeeze(-1)])
+
+
+class SAC(nn.Module):
+    def __init__(self, obs_dim, action_dim, args):
+        super().__init__()
+        self.actor = Actor(obs_dim, action_dim, args.hidden_dim)
+        self.critic = TwinCritic(obs_dim, action_dim, args.hidden_dim)
+        self.target_critic = TwinCritic(obs_dim, action_dim, args.hidden_dim)
+        self.target_critic.load_state_dict(self.critic.state_dict())
+        self.target_critic.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.zeros(()))  # alpha starts at 1
+        self.target_entropy = -args.target_entropy_scale * action_dim
+        self.gamma, self.tau = args.gamma, args.tau
+        trained = [*self.actor.parameters(), *self.critic.parameters(), self.log_alpha]
+        self.optimizer = torch.optim.Adam(trained, lr=args.learning_rate)
+
+    def update(self, obs, action, reward, mask, next_obs):
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(next_obs)
+            next_q = self.target_critic(next_obs, next_action).min(0).values
+            target_q = reward + self.gamma * mask * (next_q - alpha * next_log_prob)
+        critic_loss = ((self.critic(obs, action) - target_q) ** 2).mean(1).sum()
+
+        new_action, log_prob = self.actor.sample(obs)
+        self.critic.requires_grad_(False)  # the actor's loss moves the actor only
+        actor_loss = (alpha * log_prob - self.critic(obs, new_action).min(0).values).mean()
+        self.critic.requires_grad_(True)
+        entropy = -log_prob.detach().mean()
+        alpha_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
+
+        self.optimizer.zero_grad(set_to_none=True)
+        (critic_loss + actor_loss + alpha_loss).backward()
+        self.optimizer.step()
+        with torch.no_grad():
+            for target, online in zip(self.target_critic.parameters(), self.critic.parameters()):
+                target.lerp_(online, self.tau)
+        return critic_loss.detach(), actor_loss.detach(), alpha, entropy
+
+
+class ReplayBuffer:
+    def __init__(self, capacity, obs_dim, action_dim, seed):
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.actions = np.zeros((capacity, action_dim), np.float32)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.masks = np.zeros(capacity, np.float32)
+        self.size = 0
+        self.rng = np.random.default_rng(seed)
+
+    def add(self, obs, action, reward, mask, next_obs):
+        i = self.size
+        self.obs[i], self.actions[i], self.rewards[i], self.masks[i], self.next_obs[i] = obs, action, reward, mask, next_obs
+        self.size += 1
+
+    def sample(self, batch_size):
+        index = self.rng.integers(0, self.size, batch_size)
+        fields = (self.obs, self.actions, self.rewards, self.masks, self.next_obs)
+        return [torch.from_numpy(field[index]) for field in fields]
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Evaluation, checkpoints
+
+
+def evaluate(actor, args, action_noise, seed):
+    """Mean speed along the commanded direction (m/s) and the fractions of episodes that fell or flipped."""
+    env = make_ant(args.episode_length, args.direction_interval, seed)
+    noise_rng = np.random.default_rng(seed)
+    speeds, fallen, flipped = [], 0, 0
+    for episode in range(args.eval_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        ever_flipped, done = False, False
+        while not done:
+            action = actor.act(obs) + noise_rng.normal(0, action_noise, env.action_space.shape) * (action_noise > 0)
+            obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
+            speeds.append(info["speed_along_direction"])
+            ever_flipped |= info["flipped"]
+            done = terminated or truncated
+        fallen += terminated
+        flipped += ever_flipped
+    return float(np.mean(speeds)), fallen / args.eval_episodes, flipped / args.eval_episodes
+
+
+def atomic_save(obj, path):
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path, args, step, agent, buffer, env, episode):
+    atomic_save(
+        {
+            "kind": CHECKPOINT_KIND,
+            "version": CHECKPOINT_VERSION,
+            "args": asdict(args),
+            "step": step,
+            "episode": episode,
+            "agent": agent.state_dict(),
+            "optimizer": agent.optimizer.state_dict(),
+            "buffer": {name: getattr(buffer, name)[: buffer.size] for name in ("obs", "next_obs", "actions", "rewards", "masks")},
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "buffer": buffer.rng.bit_generator.state,
+                "env": env.unwrapped.np_random.bit_generator.state,
+                "direction": env.rng.bit_generator.state,
+                "action_space": env.action_space.np_random.bit_generator.state,
+            },
+        },
+        path,
+    )
+
+
+def load_checkpoint(path, args):
+    if not path.exists():
+        fail(f"--resume: no checkpoint at {path} (start without --resume)")
+    try:
+        state = torch.load(path, weights_only=False)
+    except Exception as error:
+        fail(f"--resume: {path} is not a readable checkpoint ({type(error).__name__})")
+    if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
+        fail(f"--resume: {path} was not written by tools/train_ant_expert.py")
+    if state["version"] != CHECKPOINT_VERSION:
+        fail(f"--resume: {path} has checkpoint version {state['version']}, this script writes {CHECKPOINT_VERSION}")
+    for name, value in asdict(args).items():
+        if name not in ("resume", "out_dir") and state["args"].get(name) != value:
+            fail(f"--resume: {path} was made with --{name.replace('_', '-')} {state['args'].get(name)}, not {value}")
+    return state
+
+
+def save_actor(path, actor, args, obs_dim, action_dim, step):
+    atomic_save(
+        {
+            "kind": "ant_expert_actor",
+            "obs_dim": obs_dim,
+            "action_dim": action_dim,
+            "hidden_dim": args.hidden_dim,
+            "env": "ogbench online-ant-v0 (D4RL ant) + a unit direction",
+            "steps": step,
+            "actor": actor.state_dict(),
+        },
+        path,
+    )
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    check_args(args)
+    out_dir = Path(args.out_dir)
+    checkpoint_path = out_dir / "checkpoint.pt"
+    if not args.resume and checkpoint_path.exists():
+        fail(f"{checkpoint_path} exists: pass --resume to continue that run, or another --out-dir")
+    state = load_checkpoint(checkpoint_path, args) if args.resume else None
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        fail(f"--out-dir {out_dir}: cannot create it ({error.strerror})")
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1)
+    env.action_space.seed(args.seed + 2)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    agent = SAC(obs_dim, action_dim, args)
+    buffer = ReplayBuffer(args.total_timesteps, obs_dim, action_dim, args.seed + 3)
+    start_step, episode = 0, 0
+    if state is None:
+        obs, _ = env.reset(seed=args.seed)
+    else:  # checkpoints are taken at episode ends, so the resumed run starts the same next episode
+        agent.load_state_dict(state["agent"])
+        agent.optimizer.load_state_dict(state["optimizer"])
+        for name, stored in state["buffer"].items():
+            getattr(buffer, name)[: len(stored)] = stored
+        buffer.size = len(state["buffer"]["rewards"])
+        torch.set_rng_state(state["rng"]["torch"])
+        buffer.rng.bit_generator.state = state["rng"]["buffer"]
+        env.reset(seed=args.seed)  # builds the env's generator; its state is then overwritten
+        env.unwrapped.np_random.bit_generator.state = state["rng"]["env"]
+        env.rng.bit_generator.state = state["rng"]["direction"]
+        env.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
+        obs, _ = env.reset()
+        start_step, episode = state["step"], state["episode"]
+        print(f"resumed from {checkpoint_path} at step {start_step}")
+    writer = SummaryWriter(str(out_dir), purge_step=start_step + 1 if start_step else None)
+    if not start_step:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
+
+    episode_return, episode_length = 0.0, 0
+    next_checkpoint = (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+    start_time, losses = time.time(), None
+    for step in range(start_step + 1, args.total_timesteps + 1):
+        if step <= args.learning_starts:
+            action = env.action_space.sample()
+        else:
+            with torch.no_grad():
+                action = agent.actor.sample(torch.as_tensor(obs, dtype=torch.float32))[0].numpy()
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        buffer.add(obs, action, reward, float(not terminated), next_obs)
+        obs = next_obs
+        episode_return += reward
+        episode_length += 1
+
+        if step > args.learning_starts:
+            losses = agent.update(*buffer.sample(args.batch_size))
+        if step % args.log_frequency == 0:
+            sps = int((step - start_step) / (time.time() - start_time))
+            writer.add_scalar("charts/SPS", sps, step)
+            if losses is not None:
+                for name, value in zip(("qf_loss", "actor_loss", "alpha", "entropy"), losses):
+                    writer.add_scalar(f"losses/{name}", float(value), step)
+            print(f"step {step}/{args.total_timesteps}  SPS {sps}", flush=True)
+        if step % args.eval_frequency == 0 or step == args.total_timesteps:
+            speed, fallen, flipped = evaluate(agent.actor, args, 0.0, seed=10_000)
+            noisy_speed, noisy_fallen, noisy_flipped = evaluate(agent.actor, args, args.eval_action_noise, seed=20_000)
+            for name, value in [("speed", speed), ("fallen", fallen), ("flipped", flipped)]:
+                writer.add_scalar(f"eval/{name}", value, step)
+            for name, value in [("speed", noisy_speed), ("fallen", noisy_fallen), ("flipped", noisy_flipped)]:
+                writer.add_scalar(f"eval_noisy/{name}", value, step)
+            print(f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; "
+                  f"with noise {args.eval_action_noise}: {noisy_speed:.2f} m/s, fallen {noisy_fallen:.0%}", flush=True)
+
+        if terminated or truncated:
+            writer.add_scalar("charts/episodic_return", episode_return, step)
+            writer.add_scalar("charts/episodic_length", episode_length, step)
+            writer.add_scalar("charts/fallen", float(terminated), step)
+            episode += 1
+            episode_return, episode_length = 0.0, 0
+            if step >= next_checkpoint and step < args.total_timesteps:
+                save_checkpoint(checkpoint_path, args, step, agent, buffer, env, episode)
+                next_checkpoint = (step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+            obs, _ = env.reset()
+
+    save_actor(out_dir / "actor.pt", agent.actor, args, obs_dim, action_dim, args.total_timesteps)
+    writer.close()
+    print(f"wrote {out_dir / 'actor.pt'}")
