@@ -300,7 +300,9 @@ def save_checkpoint(path, args, step, agent, buffer, env, episode):
             "episode": episode,
             "agent": agent.state_dict(),
             "optimizer": agent.optimizer.state_dict(),
-            "buffer": {name: getattr(buffer, name)[: buffer.size] for name in ("obs", "next_obs", "actions", "rewards", "masks")},
+            "buffer": {
+                name: getattr(buffer, name)[: buffer.size] for name in ("obs", "next_obs", "actions", "rewards", "masks")
+            },
             "rng": {
                 "torch": torch.get_rng_state(),
                 "buffer": buffer.rng.bit_generator.state,
@@ -418,8 +420,11 @@ if __name__ == "__main__":
                 writer.add_scalar(f"eval/{name}", value, step)
             for name, value in [("speed", noisy_speed), ("fallen", noisy_fallen), ("flipped", noisy_flipped)]:
                 writer.add_scalar(f"eval_noisy/{name}", value, step)
-            print(f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; "
-                  f"with noise {args.eval_action_noise}: {noisy_speed:.2f} m/s, fallen {noisy_fallen:.0%}", flush=True)
+            print(
+                f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; "
+                f"with noise {args.eval_action_noise}: {noisy_speed:.2f} m/s, fallen {noisy_fallen:.0%}",
+                flush=True,
+            )
 
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", episode_return, step)
