@@ -88,7 +88,11 @@ def make_minari_dataset(dataset_id, task_name, num_episodes, seed=0):
 @pytest.fixture(scope="session")
 def datasets(tmp_path_factory):
     """Tiny Minari datasets in a temporary MINARI_DATASETS_PATH and a D4RL-format .hdf5 of the same antmaze data."""
-    root = tmp_path_factory.mktemp("minari")
+    return build_datasets(tmp_path_factory.mktemp("minari"))
+
+
+def build_datasets(root):
+    Path(root).mkdir(parents=True, exist_ok=True)
     os.environ["MINARI_DATASETS_PATH"] = str(root)
     antmaze = make_minari_dataset("test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20)  # 2000 steps
     make_minari_dataset("test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10)  # 3000 steps
