@@ -9,6 +9,7 @@ Usage: python explore_baseline.py --env antmaze-large-diverse-v2
 
 import contextlib
 import importlib.metadata
+import importlib.util
 import io
 import os
 import random
@@ -120,6 +121,18 @@ class Args:
     """env step from which the reward model trains (default: 10000 mazes, 5000 kitchen)"""
 
 
+# the values each numeric flag may take (None always means "the default"); checked before anything is created
+FLAG_RANGES = {
+    "seed": "[0, 4294967295]", "eval_frequency": "[1, inf)", "eval_episodes": "[1, inf)",
+    "checkpoint_frequency": "[0, inf)", "total_timesteps": "[0, inf)", "learning_starts": "[0, inf)",
+    "buffer_size": "[1, inf)", "batch_size": "[1, inf)", "utd_ratio": "[1, inf)", "offline_ratio": "[0, 1)",
+    "gamma": "(0, 1)", "tau": "(0, 1]", "policy_lr": "(0, inf)", "q_lr": "(0, inf)", "alpha_lr": "(0, inf)",
+    "hidden_dim": "[1, inf)", "num_qs": "[1, inf)", "num_min_qs": "[1, inf)", "init_temperature": "(0, inf)",
+    "target_entropy": "(-inf, inf)", "rnd_coef": "[0, inf)", "rnd_learning_starts": "[0, inf)",
+    "rm_learning_starts": "[0, inf)",
+}  # fmt: skip
+
+
 # [shared:tasks] begin
 @dataclass(frozen=True)
 class Task:
@@ -191,6 +204,31 @@ def fail(message):
     """Print one actionable line and exit with code 2 (bad input, never a traceback)."""
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
+
+
+def check_flags(args, ranges):
+    """Refuse a numeric flag outside the interval of values that mean something (NaN and inf included)."""
+    for field, interval in ranges.items():
+        value = getattr(args, field)
+        if value is None:
+            continue
+        low, high = (float(bound) for bound in interval[1:-1].split(","))
+        above = low <= value if interval[0] == "[" else low < value
+        below = value <= high if interval[-1] == "]" else value < high
+        if not (above and below):
+            fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
+    if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
+        fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
+    offline_rows = round(args.batch_size * getattr(args, "offline_ratio", 0))
+    if 0 < getattr(args, "offline_ratio", 0) and not 0 < offline_rows < args.batch_size:
+        fail(f"--offline-ratio {args.offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
+    if args.dataset_id is not None and args.dataset_path is not None:
+        fail("--dataset-id and --dataset-path both name the offline data: pass one")
+    if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
+        fail(f"--exp-name {args.exp_name!r} must be a plain name: it becomes part of the run folder's name")
+    for flag, module in (("--track", "wandb"), ("--capture-video", "moviepy")):
+        if getattr(args, flag[2:].replace("-", "_")) and importlib.util.find_spec(module) is None:
+            fail(f"{flag} needs {module}: pip install {module}")
 
 
 def resolve_task(args):
@@ -312,6 +350,11 @@ def _minari_dataset(dataset_id, dataset_path):
         pass
     except Exception as error:
         fail(f"cannot read the Minari dataset {dataset_id} under {root}: {error}")
+    if dataset_id.startswith("local/"):  # made on a machine by tools/make_maze_dataset.py, never downloaded
+        fail(
+            f"dataset {dataset_id} is not in {root}: ids in local/ are made by tools/make_maze_dataset.py "
+            f"(--dataset-id {dataset_id}); set MINARI_DATASETS_PATH to where it was written, or pass --dataset-path"
+        )
     try:  # fail fast instead of letting the downloader retry for half a minute
         import huggingface_hub  # noqa: F401
 
@@ -367,6 +410,14 @@ def _read_d4rl_file(task, path):
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
+    dims = {"observations": 2, "actions": 2, "rewards": 1, "terminals": 1}
+    if any(raw[key].ndim != ndim for key, ndim in dims.items()):
+        shapes = ", ".join(f"{key} {raw[key].shape}" for key in dims)
+        fail(f"dataset file {path}: observations and actions must be (steps, size), rewards and terminals (steps,); {shapes}")
+    per_step = [key for key in ("actions", "rewards", "terminals", "timeouts", "next_observations") if key in raw]
+    lengths = {key: len(raw[key]) for key in ["observations", *per_step]}
+    if len(set(lengths.values())) > 1:
+        fail(f"dataset file {path}: its per-step arrays differ in length {lengths}")
     obs = raw["observations"].astype(np.float32)
     if task.domain == "kitchen" and obs.shape[-1] == 60:
         obs = obs[:, :30]  # D4RL kitchen: drop the 30-dim goal block, as SUPE does
@@ -800,6 +851,7 @@ def evaluate(task, env, policy, num_episodes, seed):
 
 
 # [shared:checkpoint] begin
+CHECKPOINT_FORMAT = 2  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
 RESUME_MAY_DIFFER = {
     "resume",
     "total_timesteps",
@@ -815,43 +867,47 @@ RESUME_MAY_DIFFER = {
 
 
 def save_checkpoint(path, state):
-    """Write atomically, so a run killed while saving keeps its previous checkpoint."""
-    torch.save(state, path + ".tmp")
+    """Write atomically (a run killed while saving keeps its previous checkpoint), stamped with the script's name."""
+    torch.save({"script": os.path.basename(__file__), "format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
     os.replace(path + ".tmp", path)
 
 
 def load_checkpoint(path, args):
-    """Load a checkpoint made by this script and refuse it if it was made with other settings."""
+    """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
+    script = os.path.basename(__file__)
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-        saved = checkpoint["args"]
     except Exception as error:
-        fail(f"cannot read checkpoint {path}: {error}")
+        fail(f"cannot read checkpoint {path} ({type(error).__name__})")
+    if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
+        skills = isinstance(checkpoint, dict) and "skills" in checkpoint
+        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
+    if checkpoint.get("script") != script:
+        writer = checkpoint.get("script", "an older version of these scripts")
+        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
+    if checkpoint.get("format") != CHECKPOINT_FORMAT:
+        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
+    run_dir = f"runs/{checkpoint['run_name']}"
+    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
+        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
     for field, value in vars(args).items():
-        if field not in RESUME_MAY_DIFFER and saved.get(field) != value:
+        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
             fail(
-                f"checkpoint {path} was made with {field}={saved.get(field)!r}, this run has {field}={value!r}; "
+                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
                 "resume with the original run's flags"
             )
     return checkpoint
 
 
-def load_skills(path, modules, expected):
-    """Load a skills.pt into `modules`, refusing one made for another maze or with other shaping settings."""
+def open_run_writer(run_name, resuming, purge_step):
+    """The run's TensorBoard writer: a new run never writes into an existing folder; a resume drops its killed tail."""
+    run_dir = f"runs/{run_name}"
+    if os.path.exists(run_dir) and not resuming:
+        fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
     try:
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        fail(f"cannot read skill checkpoint {path}: {error}")
-    for field, value in expected.items():
-        if saved["settings"].get(field) != value:
-            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
-            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
-    modules.load_state_dict(saved["skills"])
-
-
-def skill_maze(task):
-    """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
-    return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
+        return SummaryWriter(run_dir, purge_step=purge_step)
+    except OSError as error:
+        fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
 
 
 # [shared:checkpoint] end
@@ -859,10 +915,9 @@ def skill_maze(task):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_flags(args, FLAG_RANGES)
     task = resolve_task(args)
     gym.register_envs(gymnasium_robotics)
-    if not 0.0 <= args.offline_ratio <= 1.0:
-        fail(f"--offline-ratio must lie in [0, 1], got {args.offline_ratio}")
 
     # TRY NOT TO MODIFY: seeding
     # [shared:seeding] begin
@@ -879,39 +934,8 @@ if __name__ == "__main__":
         args.target_entropy = -action_dim / 2
     checkpoint = load_checkpoint(args.resume, args) if args.resume else None
     run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    eval_env = make_env(
-        task,
-        eval_env=True,
-        video_folder=f"videos/{run_name}" if args.capture_video else None,
-        episodes_per_video=args.eval_episodes,
-    )
 
-    start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = start_step or None  # a resumed run evaluates again at its checkpoint's step: that eval goes too
-    # TRY NOT TO MODIFY: tracking
-    # [shared:tracking] begin
-    if args.track:
-        import wandb
-
-        wandb.init(
-            project=args.wandb_project_name,
-            entity=args.wandb_entity,
-            sync_tensorboard=True,
-            config=vars(args),
-            name=run_name,
-            save_code=True,
-            resume="allow",
-        )
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=purge_step)  # drop the killed tail
-    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
-    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
-    writer.add_text(
-        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
-    )
-    print(f"device: {device}, run: runs/{run_name}")
-    # [shared:tracking] end
-
-    # ALGO LOGIC: offline data, labelled optimistically at every sampled batch
+    # ALGO LOGIC: offline data, labelled optimistically at every sampled batch (read before any run folder exists)
     offline_buffer, dataset_min_reward = None, 0.0
     if args.offline_ratio > 0:
         dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
@@ -927,6 +951,37 @@ if __name__ == "__main__":
         dataset_min_reward = float(rewards.min())  # the pessimistic `min` label: -1 in the mazes
         del dataset
     online_buffer = ReplayBuffer(obs_dim, action_dim, args.buffer_size or args.total_timesteps, device)
+
+    start_step = checkpoint["global_step"] if checkpoint else 0
+    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
+    # TRY NOT TO MODIFY: tracking
+    # [shared:tracking] begin
+    eval_env = make_env(
+        task,
+        eval_env=True,
+        video_folder=f"videos/{run_name}" if args.capture_video else None,
+        episodes_per_video=args.eval_episodes,
+    )
+    if args.track:
+        import wandb
+
+        wandb.init(
+            project=args.wandb_project_name,
+            entity=args.wandb_entity,
+            sync_tensorboard=True,
+            config=vars(args),
+            name=run_name,
+            save_code=True,
+            resume="allow",
+        )
+    writer = open_run_writer(run_name, args.resume is not None, purge_step)
+    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
+    writer.add_text(
+        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
+    )
+    print(f"device: {device}, run: runs/{run_name}")
+    # [shared:tracking] end
 
     agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
@@ -982,13 +1037,16 @@ if __name__ == "__main__":
     def policy(obs, step_in_episode):
         return agent.actor.deterministic(torch.as_tensor(obs, device=device)[None])[0].cpu().numpy()
 
-    # ALGO LOGIC: online phase
-    start_time, last_print, needs_reset = time.time(), time.time(), True
+    # ALGO LOGIC: online phase (the x-axis is the number of env steps taken, as for every script)
+    start_time, needs_reset, global_step = time.time(), True, start_step
+    last_print_time, last_print_step = start_time, start_step
+    # the checkpoint's step had its evaluation before the checkpoint was written
+    next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
         (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
     )
-    for global_step in range(start_step, args.total_timesteps + 1):
-        if global_step % args.eval_frequency == 0 or global_step == args.total_timesteps:
+    while True:
+        if global_step >= next_eval or global_step >= args.total_timesteps:
             returns, lengths, successes = evaluate(
                 task, eval_env, policy, args.eval_episodes, episode_seed(args.seed, 1, global_step)
             )
@@ -998,7 +1056,9 @@ if __name__ == "__main__":
             writer.add_scalar("eval/success_rate", last_eval_success, global_step)
             if free_cells:
                 writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
-        if global_step == args.total_timesteps:
+            while next_eval <= global_step:
+                next_eval += args.eval_frequency
+        if global_step >= args.total_timesteps:
             break
         if needs_reset:
             if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
@@ -1008,19 +1068,21 @@ if __name__ == "__main__":
             obs, _ = env.reset(seed=episode_seed(args.seed, 0, episode_index))
             episode_index, needs_reset = episode_index + 1, False
 
+        obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         if global_step < args.learning_starts:
             action = (torch.rand(action_dim) * 2 - 1).numpy()
         else:
             with torch.no_grad():
-                action = agent.actor.sample(torch.as_tensor(obs, device=device)[None])[0][0].cpu().numpy()
+                action = agent.actor.sample(obs_tensor)[0][0].cpu().numpy()
         if free_cells:
             visited_cells.add(tuple(int(v[0]) for v in maze_cell_of(task, obs[:2])))
         next_obs, reward, terminated, truncated, info = env.step(action)
         # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
         online_buffer.add(obs, action, training_reward(task, reward), 1.0 - float(terminated), next_obs)
-        newest = (torch.as_tensor(obs, device=device)[None], torch.as_tensor(action, dtype=torch.float32, device=device)[None])
+        newest = (obs_tensor, torch.as_tensor(action, dtype=torch.float32, device=device)[None])
+        global_step += 1
         if episode_success(task, info) and first_goal_step is None:
-            first_goal_step = global_step + 1
+            first_goal_step = global_step
             writer.add_scalar("charts/first_goal_env_step", first_goal_step, global_step)
         obs = next_obs
         if terminated or truncated:
@@ -1029,9 +1091,8 @@ if __name__ == "__main__":
             writer.add_scalar("charts/episodic_success", float(episode_success(task, info)), global_step)
             needs_reset = True
 
-        # ALGO LOGIC: training
-        log_now = (global_step + 1) % 100 == 0
-        if global_step >= args.learning_starts:
+        # ALGO LOGIC: training, one update call (UTD critic minibatches) per env step
+        if step_before >= args.learning_starts:
             online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
             offline = None
             if offline_buffer is not None:  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
@@ -1048,38 +1109,41 @@ if __name__ == "__main__":
             )
             batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
             losses = rlpd_update(agent, optimizers, batch, args, loss_fns)
-        if global_step >= args.rm_learning_starts and online is not None and train_reward_model:
+        if step_before >= args.rm_learning_starts and online is not None and train_reward_model:
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
-        if global_step >= args.rnd_learning_starts:  # RND trains on the single newest transition
+        if step_before >= args.rnd_learning_starts:  # RND trains on the single newest transition
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
             rnd_loss.backward()
             optimizers["rnd"].step()
             losses["rnd_loss"] = rnd_loss.detach()
 
-        if log_now and global_step >= args.learning_starts:
-            for name, value in losses.items():
-                value = value.item()
-                if not np.isfinite(value):
-                    save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step + 1))
-                    fail(
-                        f"losses/{name} is {value} at env step {global_step + 1}; "
-                        f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
-                    )
-                writer.add_scalar(f"losses/{name}", value, global_step)
-        if log_now:
-            sps = (global_step + 1 - start_step) / (time.time() - start_time)
-            writer.add_scalar("charts/SPS", sps, global_step)
-        if (global_step + 1) % 1000 == 0:  # the ETA uses the speed of the last 1000 steps (warm-up steps are faster)
-            recent_sps, last_print = 1000 / (time.time() - last_print), time.time()
-            eta = (args.total_timesteps - global_step - 1) / recent_sps
+        # TRY NOT TO MODIFY: logging
+        # [shared:logging] begin
+        if global_step // 100 > step_before // 100:  # every 100 env steps
+            if step_before >= args.learning_starts:
+                for name, value in losses.items():
+                    value = value.item()
+                    if not np.isfinite(value):
+                        save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step))
+                        fail(
+                            f"losses/{name} is {value} at env step {global_step}; "
+                            f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
+                        )
+                    writer.add_scalar(f"losses/{name}", value, global_step)
+            writer.add_scalar("charts/SPS", (global_step - start_step) / (time.time() - start_time), global_step)
+        if global_step // 1000 > step_before // 1000 or global_step >= args.total_timesteps:
+            recent_sps = (global_step - last_print_step) / (time.time() - last_print_time)  # since the last line
+            last_print_time, last_print_step = time.time(), global_step
+            eta = (args.total_timesteps - global_step) / recent_sps
             print(
-                f"step {global_step + 1}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
+                f"step {global_step}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
                 f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
                 flush=True,
             )
+        # [shared:logging] end
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

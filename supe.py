@@ -146,6 +146,20 @@ class Args:
     """env step from which the reward model trains (default: 10000 mazes, 5000 kitchen)"""
 
 
+# the values each numeric flag may take (None always means "the default"); checked before anything is created
+FLAG_RANGES = {
+    "seed": "[0, 4294967295]", "eval_frequency": "[1, inf)", "eval_episodes": "[1, inf)",
+    "checkpoint_frequency": "[0, inf)", "total_timesteps": "[0, inf)", "learning_starts": "[0, inf)",
+    "buffer_size": "[1, inf)", "batch_size": "[1, inf)", "utd_ratio": "[1, inf)", "updates_per_step": "[1, inf)",
+    "gamma": "(0, 1)", "tau": "(0, 1]", "policy_lr": "(0, inf)", "q_lr": "(0, inf)", "alpha_lr": "(0, inf)",
+    "hidden_dim": "[1, inf)", "num_qs": "[1, inf)", "num_min_qs": "[1, inf)", "init_temperature": "(0, inf)",
+    "target_entropy": "(-inf, inf)", "rnd_coef": "[0, inf)", "rnd_learning_starts": "[0, inf)",
+    "offline_ratio": "[0, 1)", "rm_learning_starts": "[0, inf)", "prior_kl_coef": "[0, inf)",
+    "offline_steps": "[1, inf)", "skill_dim": "[1, inf)", "skill_horizon": "[1, inf)", "vae_hidden_dim": "[1, inf)",
+    "vae_lr": "(0, inf)", "vae_batch_size": "[1, inf)", "kl_coef": "[0, inf)", "vae_log_frequency": "[1, inf)",
+}  # fmt: skip
+
+
 # [shared:tasks] begin
 @dataclass(frozen=True)
 class Task:
@@ -217,6 +231,31 @@ def fail(message):
     """Print one actionable line and exit with code 2 (bad input, never a traceback)."""
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
+
+
+def check_flags(args, ranges):
+    """Refuse a numeric flag outside the interval of values that mean something (NaN and inf included)."""
+    for field, interval in ranges.items():
+        value = getattr(args, field)
+        if value is None:
+            continue
+        low, high = (float(bound) for bound in interval[1:-1].split(","))
+        above = low <= value if interval[0] == "[" else low < value
+        below = value <= high if interval[-1] == "]" else value < high
+        if not (above and below):
+            fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
+    if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
+        fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
+    offline_rows = round(args.batch_size * getattr(args, "offline_ratio", 0))
+    if 0 < getattr(args, "offline_ratio", 0) and not 0 < offline_rows < args.batch_size:
+        fail(f"--offline-ratio {args.offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
+    if args.dataset_id is not None and args.dataset_path is not None:
+        fail("--dataset-id and --dataset-path both name the offline data: pass one")
+    if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
+        fail(f"--exp-name {args.exp_name!r} must be a plain name: it becomes part of the run folder's name")
+    for flag, module in (("--track", "wandb"), ("--capture-video", "moviepy")):
+        if getattr(args, flag[2:].replace("-", "_")) and importlib.util.find_spec(module) is None:
+            fail(f"{flag} needs {module}: pip install {module}")
 
 
 def resolve_task(args):
@@ -338,6 +377,11 @@ def _minari_dataset(dataset_id, dataset_path):
         pass
     except Exception as error:
         fail(f"cannot read the Minari dataset {dataset_id} under {root}: {error}")
+    if dataset_id.startswith("local/"):  # made on a machine by tools/make_maze_dataset.py, never downloaded
+        fail(
+            f"dataset {dataset_id} is not in {root}: ids in local/ are made by tools/make_maze_dataset.py "
+            f"(--dataset-id {dataset_id}); set MINARI_DATASETS_PATH to where it was written, or pass --dataset-path"
+        )
     try:  # fail fast instead of letting the downloader retry for half a minute
         import huggingface_hub  # noqa: F401
 
@@ -393,6 +437,14 @@ def _read_d4rl_file(task, path):
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
+    dims = {"observations": 2, "actions": 2, "rewards": 1, "terminals": 1}
+    if any(raw[key].ndim != ndim for key, ndim in dims.items()):
+        shapes = ", ".join(f"{key} {raw[key].shape}" for key in dims)
+        fail(f"dataset file {path}: observations and actions must be (steps, size), rewards and terminals (steps,); {shapes}")
+    per_step = [key for key in ("actions", "rewards", "terminals", "timeouts", "next_observations") if key in raw]
+    lengths = {key: len(raw[key]) for key in ["observations", *per_step]}
+    if len(set(lengths.values())) > 1:
+        fail(f"dataset file {path}: its per-step arrays differ in length {lengths}")
     obs = raw["observations"].astype(np.float32)
     if task.domain == "kitchen" and obs.shape[-1] == 60:
         obs = obs[:, :30]  # D4RL kitchen: drop the 30-dim goal block, as SUPE does
@@ -826,6 +878,7 @@ def evaluate(task, env, policy, num_episodes, seed):
 
 
 # [shared:checkpoint] begin
+CHECKPOINT_FORMAT = 2  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
 RESUME_MAY_DIFFER = {
     "resume",
     "total_timesteps",
@@ -841,46 +894,81 @@ RESUME_MAY_DIFFER = {
 
 
 def save_checkpoint(path, state):
-    """Write atomically, so a run killed while saving keeps its previous checkpoint."""
-    torch.save(state, path + ".tmp")
+    """Write atomically (a run killed while saving keeps its previous checkpoint), stamped with the script's name."""
+    torch.save({"script": os.path.basename(__file__), "format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
     os.replace(path + ".tmp", path)
 
 
 def load_checkpoint(path, args):
-    """Load a checkpoint made by this script and refuse it if it was made with other settings."""
+    """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
+    script = os.path.basename(__file__)
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-        saved = checkpoint["args"]
     except Exception as error:
-        fail(f"cannot read checkpoint {path}: {error}")
+        fail(f"cannot read checkpoint {path} ({type(error).__name__})")
+    if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
+        skills = isinstance(checkpoint, dict) and "skills" in checkpoint
+        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
+    if checkpoint.get("script") != script:
+        writer = checkpoint.get("script", "an older version of these scripts")
+        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
+    if checkpoint.get("format") != CHECKPOINT_FORMAT:
+        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
+    run_dir = f"runs/{checkpoint['run_name']}"
+    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
+        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
     for field, value in vars(args).items():
-        if field not in RESUME_MAY_DIFFER and saved.get(field) != value:
+        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
             fail(
-                f"checkpoint {path} was made with {field}={saved.get(field)!r}, this run has {field}={value!r}; "
+                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
                 "resume with the original run's flags"
             )
     return checkpoint
 
 
-def load_skills(path, modules, expected):
-    """Load a skills.pt into `modules`, refusing one made for another maze or with other shaping settings."""
+def open_run_writer(run_name, resuming, purge_step):
+    """The run's TensorBoard writer: a new run never writes into an existing folder; a resume drops its killed tail."""
+    run_dir = f"runs/{run_name}"
+    if os.path.exists(run_dir) and not resuming:
+        fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
     try:
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        fail(f"cannot read skill checkpoint {path}: {error}")
-    for field, value in expected.items():
-        if saved["settings"].get(field) != value:
-            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
-            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
-    modules.load_state_dict(saved["skills"])
+        return SummaryWriter(run_dir, purge_step=purge_step)
+    except OSError as error:
+        fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
 
 
+# [shared:checkpoint] end
+
+
+# [shared:skills-file] begin
 def skill_maze(task):
     """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
     return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
 
 
-# [shared:checkpoint] end
+def save_skills(path, settings, args, skills):
+    torch.save({"kind": SKILL_KIND, "settings": settings, "args": vars(args), "skills": skills.state_dict()}, path)
+    print(f"skills saved to {path} (reuse them with --skill-checkpoint {path})")
+
+
+def load_skills(path, skills, expected):
+    """Load a skills.pt into `skills`, refusing one of another kind, made for another maze or with other settings."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead")
+    if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
+        fail(f"{path} is not a skills.pt: it holds no skills")
+    if saved.get("kind") != SKILL_KIND:
+        fail(f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {SKILL_KIND} ones")
+    for field, value in expected.items():
+        if saved["settings"].get(field) != value:
+            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
+            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
+    skills.load_state_dict(saved["skills"])
+
+
+# [shared:skills-file] end
 
 
 # [shared:segments] begin
@@ -1010,6 +1098,9 @@ def vae_loss(vae, observations, actions, kl_coef):
     return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
 
 
+SKILL_KIND = "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
+
+
 def skill_settings(args, task, obs_dim, action_dim):
     """What shapes the skills; a skills.pt made with other values is refused."""
     settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
@@ -1108,10 +1199,9 @@ def kl_actor_loss_fn(prior, coef):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_flags(args, FLAG_RANGES)
     task = resolve_task(args)
     gym.register_envs(gymnasium_robotics)
-    if not 0.0 <= args.offline_ratio <= 1.0:
-        fail(f"--offline-ratio must lie in [0, 1], got {args.offline_ratio}")
     if task.max_episode_steps % args.skill_horizon:
         fail(
             f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
@@ -1132,37 +1222,6 @@ if __name__ == "__main__":
         args.target_entropy = -args.skill_dim / 2
     checkpoint = load_checkpoint(args.resume, args) if args.resume else None
     run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    eval_env = make_env(
-        task,
-        eval_env=True,
-        video_folder=f"videos/{run_name}" if args.capture_video else None,
-        episodes_per_video=args.eval_episodes,
-    )
-
-    start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
-    # TRY NOT TO MODIFY: tracking
-    # [shared:tracking] begin
-    if args.track:
-        import wandb
-
-        wandb.init(
-            project=args.wandb_project_name,
-            entity=args.wandb_entity,
-            sync_tensorboard=True,
-            config=vars(args),
-            name=run_name,
-            save_code=True,
-            resume="allow",
-        )
-    writer = SummaryWriter(f"runs/{run_name}", purge_step=purge_step)  # drop the killed tail
-    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
-    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
-    writer.add_text(
-        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
-    )
-    print(f"device: {device}, run: runs/{run_name}")
-    # [shared:tracking] end
 
     # ALGO LOGIC: offline phase, the skills
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(device)
@@ -1182,11 +1241,40 @@ if __name__ == "__main__":
         dataset = dataset._replace(rewards=training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
+    start_step = checkpoint["global_step"] if checkpoint else 0
+    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
+    # TRY NOT TO MODIFY: tracking
+    # [shared:tracking] begin
+    eval_env = make_env(
+        task,
+        eval_env=True,
+        video_folder=f"videos/{run_name}" if args.capture_video else None,
+        episodes_per_video=args.eval_episodes,
+    )
+    if args.track:
+        import wandb
+
+        wandb.init(
+            project=args.wandb_project_name,
+            entity=args.wandb_entity,
+            sync_tensorboard=True,
+            config=vars(args),
+            name=run_name,
+            save_code=True,
+            resume="allow",
+        )
+    writer = open_run_writer(run_name, args.resume is not None, purge_step)
+    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
+    writer.add_text(
+        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
+    )
+    print(f"device: {device}, run: runs/{run_name}")
+    # [shared:tracking] end
+
     if pretrain:
         pretrain_skills(vae, dataset, starts, args, run_name, device, resume_pretraining)
-        skills_path = f"runs/{run_name}/skills.pt"
-        torch.save({"settings": expected, "args": vars(args), "skills": vae.state_dict()}, skills_path)
-        print(f"skills saved to {skills_path} (reuse them with --skill-checkpoint {skills_path})")
+        save_skills(f"runs/{run_name}/skills.pt", expected, args, vae)
     vae.requires_grad_(False)
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
@@ -1264,7 +1352,8 @@ if __name__ == "__main__":
         return vae.act(obs, eval_skill[0], eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
-    start_time, last_print, needs_reset, global_step = time.time(), time.time(), True, start_step
+    start_time, needs_reset, global_step = time.time(), True, start_step
+    last_print_time, last_print_step = start_time, start_step
     # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
@@ -1350,6 +1439,8 @@ if __name__ == "__main__":
             optimizers["rnd"].step()
             losses["rnd_loss"] = rnd_loss.detach()
 
+        # TRY NOT TO MODIFY: logging
+        # [shared:logging] begin
         if global_step // 100 > step_before // 100:  # every 100 env steps
             if step_before >= args.learning_starts:
                 for name, value in losses.items():
@@ -1362,14 +1453,16 @@ if __name__ == "__main__":
                         )
                     writer.add_scalar(f"losses/{name}", value, global_step)
             writer.add_scalar("charts/SPS", (global_step - start_step) / (time.time() - start_time), global_step)
-        if global_step // 1000 > step_before // 1000:  # the ETA uses the speed of the last 1000 steps
-            recent_sps, last_print = 1000 / (time.time() - last_print), time.time()
+        if global_step // 1000 > step_before // 1000 or global_step >= args.total_timesteps:
+            recent_sps = (global_step - last_print_step) / (time.time() - last_print_time)  # since the last line
+            last_print_time, last_print_step = time.time(), global_step
             eta = (args.total_timesteps - global_step) / recent_sps
             print(
                 f"step {global_step}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
                 f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
                 flush=True,
             )
+        # [shared:logging] end
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

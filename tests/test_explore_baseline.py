@@ -119,7 +119,7 @@ def test_resume_gives_the_same_losses(datasets, tmp_path):
     full, resumed = losses_of(full_dir), losses_of(resumed_dir)
     assert set(full) == set(resumed)
     for tag, values in full.items():
-        after = [(step, value) for step, value in values if step >= resumed_at]
+        after = [(step, value) for step, value in values if step > resumed_at]  # step 300 came before the checkpoint
         assert after and after == resumed[tag], tag
     # and resumed in its own folder, as the sweep runner does: the event files read as those of the uninterrupted run
     uninterrupted = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}

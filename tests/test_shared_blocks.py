@@ -28,8 +28,10 @@ REQUIRED = {
     "rlpd-agent": ALL,
     "evaluate": ALL,
     "checkpoint": ALL,
+    "skills-file": ["supe.py", "online_traj_skill.py", "hilp_offline.py"],
     "seeding": ALL,
     "tracking": ALL,
+    "logging": ALL,
 }
 
 

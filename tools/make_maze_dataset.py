@@ -14,6 +14,7 @@ new controller (a goal-reaching ant policy), not a new planner.
 
 import os
 import sys
+import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -48,6 +49,11 @@ class Args:
     """seed of the episodes, goals and noise"""
     overwrite: bool = False
     """replace an existing dataset with the same id"""
+
+
+def fail(message):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 class WaypointPlanner:
@@ -111,7 +117,7 @@ def make_collection_env(task, episode_length):
     """The task's maze with every free cell a possible start and goal, continuing goals, fixed episode length."""
     layout = [[1 if cell == 1 else 0 for cell in row] for row in task.maze_map]
     if task.domain != "pointmaze":
-        raise SystemExit(f"error: only point mazes have a controller so far; {task.name} needs a goal-reaching policy")
+        fail(f"only point mazes have a controller so far; {task.name} needs a goal-reaching policy")
     return gym.make(task.gym_id, maze_map=layout, continuing_task=True, reset_target=True, max_episode_steps=episode_length)
 
 
@@ -179,19 +185,28 @@ def collect(args, task):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     gym.register_envs(gymnasium_robotics)
-    if args.env not in TASKS:
-        raise SystemExit(f"error: unknown --env {args.env!r}; valid: {', '.join(name for name in TASKS if 'maze' in name)}")
+    mazes = [name for name, task in TASKS.items() if task.maze_map is not None]
+    if args.env not in mazes:
+        fail(f"--env {args.env!r} is not a maze task; valid: {', '.join(mazes)}")
+    for flag, value, low in [("--num-steps", args.num_steps, 1), ("--episode-length", args.episode_length, 1),
+                             ("--action-noise", args.action_noise, 0), ("--seed", args.seed, 0)]:  # fmt: skip
+        if not value >= low:  # NaN fails too
+            fail(f"{flag} {value} must be >= {low}")
     task = TASKS[args.env]
     maze = args.env.split("-")[1]
     dataset_id = args.dataset_id or f"local/{task.domain}/{maze}-planner-v0"
+    root = os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
+    try:  # before minutes of collection, not after
+        os.makedirs(root, exist_ok=True)
+        tempfile.TemporaryFile(dir=root).close()
+    except OSError as error:
+        fail(f"cannot write datasets under {root} ({error.strerror}); set MINARI_DATASETS_PATH")
+    make_collection_env(task, args.episode_length).close()  # refuses a maze without a controller at once
     import minari
 
     if dataset_id in minari.list_local_datasets():
         if not args.overwrite:
-            raise SystemExit(
-                f"error: {dataset_id} exists under {os.environ.get('MINARI_DATASETS_PATH', '~/.minari/datasets')}; "
-                "pass --overwrite to replace it"
-            )
+            fail(f"{dataset_id} exists under {root}; pass --overwrite to replace it")
         minari.delete_dataset(dataset_id)
     env, episodes = collect(args, task)
     dataset = minari.create_dataset_from_buffers(
