@@ -235,9 +235,10 @@ def check_flags(args, ranges):
             fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
     if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
         fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
-    offline_rows = round(args.batch_size * getattr(args, "offline_ratio", 0))
-    if 0 < getattr(args, "offline_ratio", 0) and not 0 < offline_rows < args.batch_size:
-        fail(f"--offline-ratio {args.offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
+    offline_ratio = getattr(args, "offline_ratio", 0.0)  # a minibatch's split must give each source it names a row
+    offline_rows = round(args.batch_size * offline_ratio)
+    if (offline_ratio > 0 and offline_rows == 0) or (offline_ratio < 1 and offline_rows == args.batch_size):
+        fail(f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
     if args.dataset_id is not None and args.dataset_path is not None:
         fail("--dataset-id and --dataset-path both name the offline data: pass one")
     if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
@@ -857,6 +858,8 @@ def save_checkpoint(path, state):
 def load_checkpoint(path, args):
     """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
     script = os.path.basename(__file__)
+    if not os.path.isfile(path):
+        fail(f"--resume {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as error:
@@ -908,6 +911,8 @@ def save_skills(path, settings, args, skills):
 
 def load_skills(path, skills, expected):
     """Load a skills.pt into `skills`, refusing one of another kind, made for another maze or with other settings."""
+    if not os.path.isfile(path):
+        fail(f"--skill-checkpoint {path} does not exist")
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:

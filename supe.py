@@ -154,7 +154,7 @@ FLAG_RANGES = {
     "gamma": "(0, 1)", "tau": "(0, 1]", "policy_lr": "(0, inf)", "q_lr": "(0, inf)", "alpha_lr": "(0, inf)",
     "hidden_dim": "[1, inf)", "num_qs": "[1, inf)", "num_min_qs": "[1, inf)", "init_temperature": "(0, inf)",
     "target_entropy": "(-inf, inf)", "rnd_coef": "[0, inf)", "rnd_learning_starts": "[0, inf)",
-    "offline_ratio": "[0, 1)", "rm_learning_starts": "[0, inf)", "prior_kl_coef": "[0, inf)",
+    "offline_ratio": "[0, 1]", "rm_learning_starts": "[0, inf)", "prior_kl_coef": "[0, inf)",
     "offline_steps": "[1, inf)", "skill_dim": "[1, inf)", "skill_horizon": "[1, inf)", "vae_hidden_dim": "[1, inf)",
     "vae_lr": "(0, inf)", "vae_batch_size": "[1, inf)", "kl_coef": "[0, inf)", "vae_log_frequency": "[1, inf)",
 }  # fmt: skip
@@ -246,9 +246,10 @@ def check_flags(args, ranges):
             fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
     if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
         fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
-    offline_rows = round(args.batch_size * getattr(args, "offline_ratio", 0))
-    if 0 < getattr(args, "offline_ratio", 0) and not 0 < offline_rows < args.batch_size:
-        fail(f"--offline-ratio {args.offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
+    offline_ratio = getattr(args, "offline_ratio", 0.0)  # a minibatch's split must give each source it names a row
+    offline_rows = round(args.batch_size * offline_ratio)
+    if (offline_ratio > 0 and offline_rows == 0) or (offline_ratio < 1 and offline_rows == args.batch_size):
+        fail(f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
     if args.dataset_id is not None and args.dataset_path is not None:
         fail("--dataset-id and --dataset-path both name the offline data: pass one")
     if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
@@ -902,6 +903,8 @@ def save_checkpoint(path, state):
 def load_checkpoint(path, args):
     """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
     script = os.path.basename(__file__)
+    if not os.path.isfile(path):
+        fail(f"--resume {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as error:
@@ -953,6 +956,8 @@ def save_skills(path, settings, args, skills):
 
 def load_skills(path, skills, expected):
     """Load a skills.pt into `skills`, refusing one of another kind, made for another maze or with other settings."""
+    if not os.path.isfile(path):
+        fail(f"--skill-checkpoint {path} does not exist")
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:

@@ -148,13 +148,15 @@ def test_first_goal_env_step_is_the_first_successful_episode(tmp_path):
                "--total-timesteps", 1000, "--learning-starts", 1000, cwd=tmp_path)  # fmt: skip
     scalars = read_scalars(only_run(tmp_path))
     first_success = next(step for step, value in scalars["charts/episodic_success"] if value == 1.0)
-    assert scalars["charts/first_goal_env_step"] == [(first_success, first_success + 1.0)]  # env steps taken so far
+    assert scalars["charts/first_goal_env_step"] == [(first_success, float(first_success))]  # logged at the env steps taken
 
 
 def test_offline_ratio_bounds(datasets, tmp_path):
     result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--offline-ratio", 1.5, cwd=tmp_path, check=False)
     assert (
-        result.returncode == 2 and "--offline-ratio must lie in [0, 1]" in result.stderr and "Traceback" not in result.stderr
+        result.returncode == 2
+        and "--offline-ratio 1.5 is outside [0, 1]" in result.stderr
+        and "Traceback" not in result.stderr
     )
     # all-offline minibatches: nothing online to train the reward model on, and the run stays finite
     explore_tiny(datasets, "--offline-ratio", 1.0, cwd=tmp_path / "all_offline")

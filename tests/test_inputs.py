@@ -79,6 +79,7 @@ def test_flag_combinations_that_mean_nothing_are_refused(capsys):
     cases = [
         (dict(num_qs=2, num_min_qs=3), "--num-min-qs 3 exceeds --num-qs 2"),
         (dict(batch_size=4, offline_ratio=0.1), "leaves no offline or no online row"),
+        (dict(batch_size=4, offline_ratio=0.9), "leaves no offline or no online row"),
         (dict(dataset_id="a/b-v0", dataset_path="x.npz"), "pass one"),
         (dict(exp_name="a/b"), "--exp-name 'a/b' must be a plain name"),
     ]
