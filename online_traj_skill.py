@@ -10,15 +10,18 @@ Usage: python online_traj_skill.py --env antmaze-large-diverse-v2
 """
 
 import contextlib
+import dataclasses
 import importlib.metadata
+import importlib.util
 import io
 import os
 import random
 import socket
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
-from typing import NamedTuple, Optional
+from typing import Literal, NamedTuple, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -26,6 +29,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
+from gymnasium.envs.mujoco import MujocoEnv
 from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
 
@@ -71,6 +75,8 @@ class Args:
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: bool = False
     """torch.compile the update (opt-in: ~1 min of compilation on CPU, faster afterwards)"""
+    ant: Optional[Literal["gymnasium", "d4rl"]] = None
+    """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end
 
     # Algorithm specific arguments: the offline skill phase
@@ -159,6 +165,7 @@ class Task:
     dataset_id: Optional[str] = None  # the default Minari dataset
     maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
     kitchen_tasks: tuple = ()
+    ant: Optional[str] = None  # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
 
 
 def _with_start_and_goal(layout, goal_cell):
@@ -187,13 +194,15 @@ def _build_tasks():
             maze_map, steps = _with_start_and_goal(layout, cell), 700 if maze == "umaze" else 1000
             for name in datasets:
                 task_id = f"antmaze-{name}-v2{suffix}"
-                tasks[task_id] = Task(task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map)
+                tasks[task_id] = Task(
+                    task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map, ant="gymnasium"
+                )
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
             tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
     # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
     corridor, short_corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5), ((1,) * 4, (1, "r", "g", 1), (1,) * 4)
-    tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor)
+    tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor, ant="gymnasium")
     tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor)
     kitchen = {
         "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
@@ -256,16 +265,62 @@ def resolve_task(args):
     for field, value in DOMAIN_DEFAULTS[task.domain].items():
         if getattr(args, field, 0) is None:
             setattr(args, field, value)
-    return task
+    if args.ant is not None and task.domain != "antmaze":
+        fail(f"--ant {args.ant} applies to antmaze tasks only, not to {task.name}")
+    return dataclasses.replace(task, ant=args.ant) if args.ant else task
 
 
 def flatten_observation(domain, obs):
     """Dict observation (one step, or stacked dataset arrays) -> the flat vector every script uses."""
+    if not isinstance(obs, dict):  # the D4RL ant's observation is flat already
+        return np.asarray(obs, dtype=np.float32)
     if domain == "antmaze":  # D4RL's 29-dim layout: xy first, then the 27-dim ant state
         return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(np.float32)
     if domain == "pointmaze":  # [x, y, vx, vy]
         return np.asarray(obs["observation"], dtype=np.float32)
     return np.asarray(obs["observation"], dtype=np.float32)[..., KITCHEN_OBS_INDICES]
+
+
+class D4RLAntMaze(MujocoEnv):
+    """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame. Its physics is OGBench's ant.xml, the
+    D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1, 1], 5 substeps: dt 0.1); cell (i, j) is
+    centred at (4j - 4, 4i - 4), so the start cell (1, 1) is the origin. As D4RL's eval env: observation qpos ++ qvel
+    (29), reward 1 within 0.5 m of the goal, which ends the episode (unless `continuing`), the goal redrawn at every
+    reset as the "g" cell's centre plus U(0, 1) + U(0, 0.5) per coordinate, the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
+
+    def __init__(self, maze_map, continuing=False, render_mode=None):
+        import xml.etree.ElementTree as ElementTree
+
+        ogbench_assets = os.path.join(os.path.dirname(importlib.util.find_spec("ogbench").origin), "locomaze", "assets")
+        tree = ElementTree.parse(os.path.join(ogbench_assets, "ant.xml"))
+        for i, row in enumerate(maze_map):
+            for j, cell in enumerate(row):
+                if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks
+                    block = dict(type="box", pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall")
+                    ElementTree.SubElement(tree.find(".//worldbody"), "geom", contype="1", conaffinity="1", **block)
+        xml_path = os.path.join(tempfile.mkdtemp(prefix="d4rl_antmaze_"), "ant_maze.xml")
+        tree.write(xml_path)
+        cells = {cell: np.array([4.0 * j - 4, 4.0 * i - 4]) for i, row in enumerate(maze_map) for j, cell in enumerate(row)}
+        self.start_xy, self.goal_cell_xy, self.continuing = cells.get("r", np.zeros(2)), cells.get("g"), continuing
+        self.goal = self.goal_cell_xy
+        space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
+        MujocoEnv.__init__(self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode)
+
+    def step(self, action):
+        self.do_simulation(action, self.frame_skip)
+        obs = np.concatenate([self.data.qpos, self.data.qvel])
+        success = bool(np.linalg.norm(obs[:2] - self.goal) <= 0.5)
+        return obs, float(success), success and not self.continuing, False, {"success": success}
+
+    def reset_model(self):
+        qpos = self.init_qpos + self.np_random.uniform(-0.1, 0.1, self.model.nq)
+        qpos[:2] += self.start_xy
+        self.set_state(qpos, self.init_qvel + 0.1 * self.np_random.standard_normal(self.model.nv))
+        if self.goal_cell_xy is not None:
+            self.goal = self.goal_cell_xy + self.np_random.uniform(0, 1, 2) + self.np_random.uniform(0, 0.5, 2)
+        return np.concatenate([self.data.qpos, self.data.qvel])
 
 
 def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
@@ -282,6 +337,8 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
             terminate_on_tasks_completed=eval_env,
             render_mode=render_mode,
         )
+    elif task.ant == "d4rl":
+        env = gym.wrappers.TimeLimit(D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps)
     else:
         extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}  # 27-dim ant state
         env = gym.make(
@@ -321,7 +378,11 @@ def episode_seed(*keys):
 
 
 def maze_cell_of(task, xy):
-    """(row, col) of the maze cell holding each xy (gymnasium-robotics frame: centred, y up, rows down)."""
+    """(row, col) of the maze cell holding each xy, in the frame of the task's maze."""
+    if task.ant == "d4rl":  # D4RL's frame: cell (i, j) centred at (4j - 4, 4i - 4)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return np.floor(xy[:, 1] / 4 + 1.5).astype(int), np.floor(xy[:, 0] / 4 + 1.5).astype(int)
+    # gymnasium-robotics' frame: centred, y up, rows down
     scale = 4.0 if task.domain == "antmaze" else 1.0
     rows, cols = len(task.maze_map), len(task.maze_map[0])
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -424,6 +485,12 @@ def _read_d4rl_file(task, path):
                 raw = {key: file[key][()] for key in file.keys() if isinstance(file[key], h5py.Dataset)}
     except Exception as error:
         fail(f"cannot read dataset file {path}: {error}")
+    if "rewards" not in raw and {"observations", "actions", "terminals", "qpos"} <= set(raw):
+        # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
+        print(f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0")
+        zeros = np.zeros(len(raw["terminals"]))
+        raw = dict(observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros,
+                   timeouts=raw["terminals"])  # fmt: skip
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
@@ -461,8 +528,9 @@ def _read_d4rl_file(task, path):
     )
 
 
-def load_dataset(task, env, dataset_id=None, dataset_path=None):
-    """The offline data as flat float32 transitions with exact episode boundaries, checked against the env."""
+def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
+    """The offline data as flat float32 transitions with exact episode boundaries, checked against the env, and the
+    task on the ant the data was recorded on (`ant`: the one --ant asks for)."""
     if dataset_path is not None and not os.path.exists(dataset_path):
         fail(f"--dataset-path {dataset_path} does not exist")
     if dataset_path is not None and dataset_path.endswith((".hdf5", ".h5", ".npz")):
@@ -486,19 +554,33 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None):
         )
     if not all(np.isfinite(array).all() for array in (data.observations, data.actions, data.rewards, data.next_observations)):
         fail(f"dataset {source} contains NaN or inf values")
-    if task.maze_map is not None:  # D4RL antmaze files use another maze frame and ant (shared/DATA.md §1.4): refuse them
-        row, col = maze_cell_of(task, data.observations[:, :2])
+    if task.maze_map is not None:
+        task = ant_of_the_data(task, data.observations[:, :2], source, ant)
+    print(f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}")
+    return data, task
+
+
+def ant_of_the_data(task, xy, source, requested=None):
+    """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
+    frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
+    candidates = [task] if task.domain != "antmaze" or requested else [task, dataclasses.replace(task, ant="d4rl")]
+    fractions = []
+    for candidate in candidates:
+        row, col = maze_cell_of(candidate, xy)
         inside = (row >= 0) & (row < len(task.maze_map)) & (col >= 0) & (col < len(task.maze_map[0]))
         free = np.zeros(len(row), dtype=bool)
         free[inside] = np.array(task.maze_map, dtype=object)[row[inside], col[inside]] != 1
-        if free.mean() < 0.95:
-            fail(
-                f"only {free.mean():.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze: "
-                "the data belongs to another maze or frame (original D4RL antmaze .hdf5 files use the D4RL frame and ant, "
-                "not gymnasium-robotics'; use the Minari D4RL/antmaze datasets)"
-            )
-    print(f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}")
-    return data
+        fractions.append(free.mean())
+    best = int(np.argmax(fractions))
+    if fractions[best] < 0.95:
+        frame = f" (in the frame of the {task.ant} ant, --ant {requested})" if requested else ""
+        fail(
+            f"only {fractions[best]:.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze{frame}: "
+            "the data belongs to another maze"
+        )
+    if candidates[best].ant == "d4rl" and not requested:
+        print(f"{source} lies in D4RL's maze frame: running the D4RL ant (as --ant d4rl would)")
+    return candidates[best]
 
 
 # [shared:load-dataset] end
@@ -705,7 +787,7 @@ class RLPDAgent(nn.Module):
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
 
     def make_optimizers(self, args):
-        # fused Adam: one kernel for all parameters (1.28x -> 1.07x of the JAX update time on CPU, shared/PERF.md)
+        # fused Adam: one kernel for all parameters instead of one per tensor
         return {
             "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
             "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
@@ -900,8 +982,11 @@ def open_run_writer(run_name, resuming, purge_step):
 
 # [shared:skills-file] begin
 def skill_maze(task):
-    """The maze layout without start and goal: skills transfer across goals of one maze, never across mazes."""
-    return str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map)) if task.maze_map else task.name
+    """The maze layout without start and goal, and the ant: skills transfer across goals, never across mazes or ants."""
+    if not task.maze_map:
+        return task.name
+    layout = str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map))
+    return layout if task.ant in (None, "gymnasium") else f"{layout} on the {task.ant} ant"
 
 
 def save_skills(path, settings, args, skills):
@@ -923,7 +1008,7 @@ def load_skills(path, skills, expected):
         fail(f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {SKILL_KIND} ones")
     for field, value in expected.items():
         if saved["settings"].get(field) != value:
-            what = "another maze" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
+            what = "another maze or ant (--ant)" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
             fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
     skills.load_state_dict(saved["skills"])
 
@@ -1153,21 +1238,23 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: offline phase, the skills (the only use of the offline data in this baseline)
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(device)
-    expected = skill_settings(args, task, obs_dim, action_dim)
     # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
     resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
     checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
     pretrain = not (checkpoint or args.skill_checkpoint)
     if checkpoint:
         vae.load_state_dict(checkpoint["vae"])
-    elif args.skill_checkpoint:  # checked before the dataset loads, so a wrong checkpoint fails at once
-        load_skills(args.skill_checkpoint, vae, expected)
-        print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     dataset, starts = None, None
     if pretrain:
-        dataset = load_dataset(task, env, args.dataset_id, args.dataset_path)
+        dataset, data_task = load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        if data_task != task:  # the data was recorded on the D4RL ant
+            task, env = data_task, make_env(data_task)
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
+    expected = skill_settings(args, task, obs_dim, action_dim)  # the skills must match the maze and ant of the data
+    if args.skill_checkpoint and not checkpoint:
+        load_skills(args.skill_checkpoint, vae, expected)
+        print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
     purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
     # TRY NOT TO MODIFY: tracking

@@ -107,7 +107,7 @@ def main(args):
         point_mazes = [name for name, task in hilp_script.TASKS.items() if task.domain == "pointmaze"]
         hilp_script.fail(f"--env must be a point maze, one of: {', '.join(point_mazes)}")
     env = hilp_script.make_env(task)
-    dataset = hilp_script.load_dataset(task, env, args.dataset_id)
+    dataset = hilp_script.load_dataset(task, env, args.dataset_id)[0]
     env.close()
     rows, floor = [], ("untrained", args.skill_checkpoints[0], False)
     for name, path, trained in [floor] + [(path, path, True) for path in args.skill_checkpoints]:

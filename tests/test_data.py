@@ -1,4 +1,5 @@
-"""The task and dataset layer (the shared blocks `tasks` and `load-dataset`), with the pitfalls of USERS.md §3."""
+"""The task and dataset layer (the shared blocks `tasks` and `load-dataset`), with the pitfalls listed in
+docs/explore_baseline.md."""
 
 import time
 
@@ -129,20 +130,20 @@ def check_boundaries(data, num_episodes):
 
 def test_minari_flattening_and_boundaries(datasets):
     task = explore.TASKS["antmaze-tiny-v0"]
-    data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])
+    data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])[0]
     assert data.observations.shape == (2000, 29) and data.actions.shape == (2000, 8)
     assert np.flatnonzero(data.episode_ends).tolist() == list(range(99, 2000, 100))
     check_boundaries(data, 20)
     by_directory = explore.load_dataset(
         task, explore.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"])
-    )
+    )[0]
     np.testing.assert_array_equal(by_directory.observations, data.observations)
 
 
 def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
     task = explore.TASKS["antmaze-tiny-v0"]
-    minari_data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])
-    data = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["hdf5"]))
+    minari_data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])[0]
+    data = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["hdf5"]))[0]
     # d4rl.qlearning_dataset drops the step at each timeout (its next observation is the next episode's first)
     assert len(data.observations) == 2000 - 20
     check_boundaries(data, 20)
@@ -152,12 +153,12 @@ def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
     np.testing.assert_array_equal(data.next_observations, minari_data.next_observations[keep])
     with h5py.File(datasets["hdf5"]) as file:
         np.savez(tmp_path / "same.npz", **{key: file[key][()] for key in file})
-    from_npz = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "same.npz"))
+    from_npz = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "same.npz"))[0]
     np.testing.assert_array_equal(from_npz.observations, data.observations)
     # without a `timeouts` key, qlearning_dataset's step counter (the task's episode length) finds the same boundaries
     with h5py.File(datasets["hdf5"]) as file:
         np.savez(tmp_path / "no_timeouts.npz", **{key: file[key][()] for key in file if key != "timeouts"})
-    counted = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))
+    counted = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))[0]
     np.testing.assert_array_equal(counted.observations, data.observations)
     np.testing.assert_array_equal(counted.episode_ends, data.episode_ends)
 
@@ -199,20 +200,3 @@ def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
         )
         assert result.returncode == 2 and "Traceback" not in result.stderr
         assert f"cannot read dataset file {path}" in result.stderr
-
-
-def test_d4rl_frame_antmaze_data_is_refused(datasets, tmp_path):
-    with h5py.File(datasets["hdf5"]) as file:
-        raw = {key: file[key][()] for key in file}
-    raw["observations"][:, :2] += np.array([8.0, 4.0])  # the D4RL frame puts the start cell at the origin
-    np.savez(tmp_path / "d4rl_frame.npz", **raw)
-    result = run_script(
-        "explore_baseline.py",
-        "--env",
-        "antmaze-tiny-v0",
-        "--dataset-path",
-        tmp_path / "d4rl_frame.npz",
-        cwd=tmp_path,
-        check=False,
-    )
-    assert result.returncode == 2 and "another maze or frame" in result.stderr and "D4RL" in result.stderr

@@ -39,8 +39,9 @@ def test_online_with_hilp_skills_reuses_the_checkpoint(hilp_run, datasets, tmp_p
     assert "pretraining skipped" in result.stdout and "offline data" not in result.stdout
     scalars = read_scalars(only_run(tmp_path))
     assert "losses/qf_loss" in scalars and not any(tag.startswith(("offline/", "losses/rm_")) for tag in scalars)
-    refused = run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", *TINY, "--skill-dim", 8, "--skill-checkpoint",
-                         hilp_run / "skills.pt", cwd=tmp_path, check=False)  # fmt: skip
+    skills = hilp_run / "skills.pt"
+    refused = run_script("hilp_offline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY,
+                         "--skill-dim", 8, "--skill-checkpoint", skills, cwd=tmp_path, check=False)  # fmt: skip
     assert refused.returncode == 2 and "skill_dim=32" in refused.stderr and "Traceback" not in refused.stderr
 
 

@@ -1,4 +1,4 @@
-"""Every `# [shared:<name>] begin/end` block must be byte-identical in every script that has it (STYLE.md §4.9).
+"""Every `# [shared:<name>] begin/end` block must be byte-identical in every script that has it.
 
 To change shared code, edit it in one script, then copy it to the others: `python tests/test_shared_blocks.py --write`
 copies each block from the first file listed for it in REQUIRED.

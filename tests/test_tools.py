@@ -1,5 +1,6 @@
 """tools/: the maze dataset generator (determinism, episode structure, planner) and the curve/table report."""
 
+import shlex
 import subprocess
 import sys
 
@@ -13,7 +14,7 @@ def make_dataset(dataset_id, seed, tmp_path):
                     "2500", "--episode-length", "1000", "--seed", str(seed), "--dataset-id", dataset_id], check=True,
                    cwd=tmp_path, capture_output=True)  # fmt: skip
     task = explore.TASKS["pointmaze-umaze-v2"]
-    return explore.load_dataset(task, explore.make_env(task), dataset_id)
+    return explore.load_dataset(task, explore.make_env(task), dataset_id)[0]
 
 
 def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets, tmp_path):
@@ -137,7 +138,6 @@ def write_fake_run(folder, successes, first_goal, finished=True):
 
 
 def test_report_on_a_fake_sweep(tmp_path):
-    report = load_tool("report")
     sweep = tmp_path / "sweep"
     # 7 evaluations (env steps 0..6000); Slow's third seed never reaches the goal: censored at 6000
     curves = {"Fast": ([0, 0.5, 1, 1, 1, 1, 1.0], [1000, 1100, 1200]), "Slow": ([0, 0, 0, 0, 0, 0, 0.5], [5000, 5200, None])}
@@ -147,28 +147,92 @@ def test_report_on_a_fake_sweep(tmp_path):
                 write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
     write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
     (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")  # the runner's label of the folder Slow
-    subprocess.run([sys.executable, str(REPO / "tools" / "report.py"), "--sweep", str(sweep), "--out", str(tmp_path / "out"),
-                    "--bootstrap", "200"], check=True, capture_output=True)  # fmt: skip
-    table = (tmp_path / "out" / "first_goal.md").read_text()
+    out = tmp_path / "out"
+    report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "200"]
+    subprocess.run([*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True)
+    table = (out / "first_goal.md").read_text()
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
-    aggregate = (tmp_path / "out" / "aggregate.md").read_text()
+    aggregate = (out / "aggregate.md").read_text()
     assert (
         "| Fast | 0.75 [" in aggregate and "| Slow w/ Data | 0.25 [" in aggregate
     )  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
-    assert "12 runs; 1 unfinished left out: Fast/task-a/seed9" in aggregate
-    assert (tmp_path / "out" / "task-a.png").stat().st_size > 1000
-    rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()
+    assert aggregate.startswith("`") and f"report.py --bootstrap 200 --sweep {sweep} --out {out}`" in aggregate
+    assert "12 runs; 1 unfinished left out: Fast/task-a/seed9" in aggregate.splitlines()[0]
+    improvement = (out / "probability_of_improvement.md").read_text()
+    assert "| Fast | - | 1.00 [1.00, 1.00] |" in improvement and "| Slow w/ Data | 0.00 [0.00, 0.00] | - |" in improvement
+    assert (out / "task-a.png").stat().st_size > 1000 and (out / "performance_profile.png").stat().st_size > 1000
+    rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 3 * 7
-    assert report.iqm([0, 1, 2, 3, 4, 5, 6, 100]) == np.mean([2, 3, 4, 5])
+    # the committed summary.csv alone gives the same aggregates as the runs
+    again = tmp_path / "again"
+    subprocess.run([*report, "--summary", str(out / "summary.csv"), "--out", str(again)], check=True, capture_output=True)
+    for name in ("aggregate.md", "probability_of_improvement.md"):
+        assert (again / name).read_text().split("\n", 1)[1] == (out / name).read_text().split("\n", 1)[1]
+
+
+def write_summary(path, rows):
+    header = "method,task,seed,final_success,mean_success,first_goal_env_step,env_steps"
+    path.write_text("\n".join([header, *(f"{m},{t},{s},{final},{final / 2},,1000" for m, t, s, final in rows)]) + "\n")
+
+
+def test_report_rebuilds_the_aggregates_from_a_summary(tmp_path):
+    # B's task-b lacks seed 3, and its rows are out of seed order: each task keeps its seeds 1 and 2
+    rows = [("A", "task-a", s, 1.0) for s in (1, 2, 3)] + [("A", "task-b", s, v) for s, v in ((1, 0.5), (2, 0.5), (3, 0.0))]
+    rows += [("B", "task-a", 3, 1.0), ("B", "task-a", 1, 0.2), ("B", "task-a", 2, 0.4)]
+    rows += [("B", "task-b", 2, 0.8), ("B", "task-b", 1, 0.6)]
+    write_summary(tmp_path / "summary.csv", rows)
+    out = tmp_path / "out"
+    command = [sys.executable, str(REPO / "tools" / "report.py"), "--summary", str(tmp_path / "summary.csv"), "--out",
+               str(out), "--bootstrap", "100"]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(path.name for path in out.iterdir()) == [
+        "aggregate.md",
+        "performance_profile.png",
+        "probability_of_improvement.md",
+    ]
+    aggregate = (out / "aggregate.md").read_text()
+    assert aggregate.splitlines()[0] == f"`{shlex.join(['python', *command[1:]])}`: 11 runs."
+    assert "B has uneven seeds per task (task-a 3, task-b 2): each task is scored on its 2 lowest-numbered seeds." in aggregate
+    # IQMs (not means): A of {1, 1, 1, 0.5, 0.5, 0}; B of {0.2, 0.4, 0.6, 0.8} (0.6 if B's seed 3 on task-a, 1.0, were kept)
+    assert "| A | 0.75 [" in aggregate and "| 0.38 [" in aggregate and "| 6 |" in aggregate
+    assert "| B | 0.50 [" in aggregate and "| 0.25 [" in aggregate and "| 4 |" in aggregate
+    # A beats B's seeds 1 and 2 on task-a and loses to them on task-b: 1/2 (3/8 if B kept seed 3, 1.0, for seed 2)
+    improvement = (out / "probability_of_improvement.md").read_text()
+    assert "| P(row > column) | A | B |" in improvement and "| A | - | 0.50 [" in improvement
+    assert (out / "performance_profile.png").stat().st_size > 1000
+    broken = tmp_path / "broken.csv"
+    broken.write_text("method,task,seed,final_success\nA,task-a,1,1.0\n")
+    result = subprocess.run([*command[:3], str(broken), "--out", str(tmp_path / "none")], capture_output=True, text=True)
+    assert result.returncode == 1 and result.stderr.strip().splitlines() == [
+        f"error: {broken} lacks the column(s) mean_success, first_goal_env_step, env_steps: not a summary.csv of this report"
+    ]
+    assert not (tmp_path / "none").exists()
 
 
 def test_stratified_bootstrap_resamples_within_tasks():
     report = load_tool("report")
-    rng = np.random.default_rng(0)
-    point, low, high = report.stratified_bootstrap_iqm({"a": np.ones(5), "b": np.zeros(5)}, 200, rng)
-    assert point == 0.5 and low == 0.5 and high == 0.5  # each task keeps its 5 seeds: the pooled IQM cannot move
-    point, low, high = report.stratified_bootstrap_iqm({"a": np.array([0.0, 1.0, 0.5, 0.2])}, 500, rng)
-    assert low < point < high
+    point, interval = report.interval_estimates({"m": np.stack([np.ones(5), np.zeros(5)], 1)}, report.iqm, 200, 0)
+    assert point["m"].tolist() == [0.5] and interval["m"].ravel().tolist() == [0.5, 0.5]  # each task keeps its 5 seeds
+    point, interval = report.interval_estimates({"m": np.array([[0.0, 1.0, 0.5, 0.2]]).T}, report.iqm, 500, 0)
+    assert interval["m"][0, 0] < point["m"][0] < interval["m"][1, 0]
+    assert report.iqm(np.array([[0, 1, 2, 3, 4, 5, 6, 100]]).T).tolist() == [np.mean([2, 3, 4, 5])]
+    scores = {"m": np.random.default_rng(0).random((10, 3))}
+    first, again, other = (report.interval_estimates(scores, report.iqm, 300, seed)[1]["m"] for seed in (0, 0, 1))
+    assert np.array_equal(first, again) and not np.array_equal(first, other)  # --seed fixes the resamples
+
+
+def test_report_probability_of_improvement_over_the_shared_tasks():
+    report = load_tool("report")
+    better, worse = [0.6, 0.7, 0.8], [0.1, 0.3]  # every run of one above every run of the other; seed counts may differ
+    scores = {"A": {"t1": better, "t2": better}, "B": {"t1": worse, "t2": worse}, "C": {"t1": better, "t3": worse}}
+    estimates = report.probabilities_of_improvement(scores, 200, 0)
+    assert estimates["A", "B"] == (1.0, 1.0, 1.0) and estimates["B", "A"] == (0.0, 0.0, 0.0)
+    # A and C share only t1, where they score alike: a tie is 1/2
+    assert estimates["A", "C"][0] == 0.5 and estimates["C", "B"] == (1.0, 1.0, 1.0)
+    p, low, high = report.probabilities_of_improvement({"A": {"t": better}, "B": {"t": [0.65, 0.75]}}, 500, 0)["A", "B"]
+    assert p == pytest.approx(3 / 6) and low < p < high
+    assert ("B", "B") not in estimates and len(estimates) == 6
 
 
 def test_seeds_are_aligned_by_env_step_not_by_index():

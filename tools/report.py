@@ -1,38 +1,63 @@
-"""Report of a sweep made by tools/benchmark.py: curves, the steps-to-first-goal table and an aggregate IQM.
+"""Report of a sweep made by tools/benchmark.py: curves, the steps-to-first-goal table and rliable's aggregate metrics.
 
     python tools/report.py --sweep runs/sweep --out docs/results/pointmaze_cpu
+    python tools/report.py --summary docs/results/pointmaze_cpu/summary.csv --out docs/results/pointmaze_cpu
 
-Writes, under --out:
+From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 - <task>.png: eval success rate vs env steps per method, mean over seeds with a 95% bootstrap CI band;
 - first_goal.md: env steps to the first training episode that reaches the goal (the paper's Table 1), mean [95% CI]
   per method and task; runs that never reach it count as the run length (censored, marked with >); the best mean and
   every method a Welch t-test (p = 0.05) cannot tell from it are bold;
-- aggregate.md: interquartile mean (IQM) over tasks x seeds of the final success rate and of the mean success over the
-  run (sample efficiency), with 95% stratified bootstrap CIs (seeds resampled within each task, as rliable does);
-- runs.csv (every evaluation of every run) and summary.csv (one row per run). No number is edited by hand.
+- runs.csv (every evaluation of every run) and summary.csv (one row per run);
+- the aggregate metrics of rliable (Agarwal et al., 2021), each with 95% stratified bootstrap CIs (a method's seeds
+  resampled within each task):
+  - aggregate.md: interquartile mean (IQM) over tasks x seeds of the final success rate and of the mean success over
+    the run (sample efficiency);
+  - performance_profile.png: the fraction of runs whose final success rate exceeds each threshold tau;
+  - probability_of_improvement.md: for each pair of methods, the probability that a run of one ends with a higher
+    success rate than a run of the other on the same task (ties count half), averaged over the tasks both have.
+
+With --summary, only the three aggregate outputs are rebuilt, from a summary.csv alone (the runs are not committed):
+the curves, first_goal.md and runs.csv need the runs. A summary.csv gives the same aggregates as the sweep it came from.
+The aggregate markdown files start with the command that wrote them. No number is edited by hand.
+
+rliable scores a method as a runs x tasks matrix, so each of its tasks needs as many seeds: a method whose tasks have
+uneven seed counts is scored on each task's lowest-numbered seeds, as many as its scored task with the fewest, and the
+aggregate files name it. Methods may have different seed counts. A method missing a task is aggregated over the tasks
+it has (the first line of each file says so); a probability of improvement is over the tasks both methods have.
 """
 
 import csv
 import glob
+import itertools
 import os
+import shlex
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import tyro
+from rliable import library as rly
+from rliable import metrics
 from scipy import stats
+
+SUMMARY_COLUMNS = ["method", "task", "seed", "final_success", "mean_success", "first_goal_env_step", "env_steps"]
 
 
 @dataclass
 class Args:
     sweep: str = "runs/sweep"
     """the sweep folder of tools/benchmark.py (<method>/<task>/seed<k>/runs/<run>/)"""
+    summary: str | None = None
+    """a summary.csv of this report: rebuild aggregate.md, performance_profile.png and probability_of_improvement.md
+    from it alone, without the runs (--sweep is then not read)"""
     out: str = "docs/results/sweep"
     """the output folder"""
     bootstrap: int = 2000
-    """bootstrap resamples"""
+    """bootstrap resamples of every confidence interval"""
     seed: int = 0
-    """seed of the bootstrap"""
+    """seed of every bootstrap: the curves' and first-goal CIs and rliable's"""
     include_unfinished: bool = False
     """also report runs that have not finished (no `done` marker from tools/benchmark.py), with their curves so far"""
 
@@ -68,19 +93,6 @@ def load_sweep(sweep, include_unfinished=False):
             "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]),
         })  # fmt: skip
     return results, unfinished
-
-
-def iqm(scores):
-    """Interquartile mean: the mean of the middle 50% of the scores."""
-    return stats.trim_mean(np.asarray(scores, dtype=float), 0.25)
-
-
-def stratified_bootstrap_iqm(scores_by_task, resamples, rng):
-    """IQM over all tasks and seeds, with a 95% CI from resampling the seeds within each task."""
-    point = iqm(np.concatenate(list(scores_by_task.values())))
-    draws = [iqm(np.concatenate([rng.choice(s, size=len(s), replace=True) for s in scores_by_task.values()]))
-             for _ in range(resamples)]  # fmt: skip
-    return point, np.percentile(draws, 2.5), np.percentile(draws, 97.5)
 
 
 def bootstrap_mean_ci(values, resamples, rng):
@@ -173,9 +185,183 @@ def plot_task(task, results, methods, path, resamples, rng):
     plt.close(figure)
 
 
-if __name__ == "__main__":
-    args = tyro.cli(Args)
-    rng = np.random.default_rng(args.seed)
+def summarize(results):
+    """One summary.csv row per run: its final and mean eval success, first goal (None: never reached) and length."""
+    return [{"method": r["method"], "task": r["task"], "seed": r["seed"], "final_success": float(r["success"][-1]),
+             "mean_success": float(r["success"].mean()), "first_goal_env_step": r["first_goal"], "env_steps": r["length"]}
+            for runs in results.values() for r in runs]  # fmt: skip
+
+
+def read_summary(path):
+    """The rows of a summary.csv written by this report, numbers parsed."""
+    if not os.path.isfile(path):
+        raise SystemExit(f"error: no summary file {path}")
+    with open(path, newline="") as file:
+        reader = csv.DictReader(file)
+        missing = [column for column in SUMMARY_COLUMNS if column not in (reader.fieldnames or [])]
+        if missing:
+            raise SystemExit(f"error: {path} lacks the column(s) {', '.join(missing)}: not a summary.csv of this report")
+        rows = [{"method": row["method"], "task": row["task"], "seed": int(row["seed"]),
+                 "final_success": float(row["final_success"]), "mean_success": float(row["mean_success"]),
+                 "first_goal_env_step": float(row["first_goal_env_step"]) if row["first_goal_env_step"] else None,
+                 "env_steps": int(row["env_steps"])} for row in reader]  # fmt: skip
+    if not rows:
+        raise SystemExit(f"error: {path} has no runs")
+    return rows
+
+
+def missing_tasks(rows):
+    """The note on the methods that lack some task ('' when every method has every task): an IQM over other tasks is
+    not comparable, so the status line says so."""
+    tasks = {row["task"] for row in rows}
+    by_method = {}
+    for row in rows:
+        by_method.setdefault(row["method"], set()).add(row["task"])
+    lacking = sorted(method for method, its_tasks in by_method.items() if its_tasks != tasks)
+    if not lacking:
+        return ""
+    return f"; not every method has every task ({', '.join(lacking)} lack some): compare their IQMs with care"
+
+
+def scores_by_task(rows, column):
+    """{method: {task: [the column's value per seed, lowest seed first]}}."""
+    scores = {}
+    for row in sorted(rows, key=lambda row: row["seed"]):
+        scores.setdefault(row["method"], {}).setdefault(row["task"], []).append(row[column])
+    return dict(sorted(scores.items()))
+
+
+def score_matrix(by_task, tasks):
+    """rliable's [runs, tasks] matrix: each task's lowest-numbered seeds, as many as the task with the fewest has."""
+    runs = min(len(by_task[task]) for task in tasks)
+    return np.array([by_task[task][:runs] for task in tasks], dtype=float).T
+
+
+def uneven_seeds(scores):
+    """A line per method whose tasks have different seed counts, and so lose seeds in score_matrix."""
+    notes = []
+    for method, by_task in scores.items():
+        counts = {task: len(values) for task, values in sorted(by_task.items())}
+        if len(set(counts.values())) > 1:
+            listed = ", ".join(f"{task} {count}" for task, count in counts.items())
+            kept = min(counts.values())
+            kept = f"{kept} lowest-numbered seeds" if kept > 1 else "lowest-numbered seed"
+            notes.append(f"{method} has uneven seeds per task ({listed}): each task is scored on its {kept}.")
+    return notes
+
+
+def iqm(scores):
+    """Interquartile mean over all runs and tasks, as the 1-D array rliable's bootstrap expects."""
+    return np.array([metrics.aggregate_iqm(scores)])
+
+
+def interval_estimates(score_dict, func, resamples, seed):
+    """rliable's point estimates and 95% stratified bootstrap CIs of func over each entry of score_dict."""
+    # rliable's StratifiedBootstrap draws its resamples from numpy's global RNG whatever random_state it is given
+    np.random.seed(seed)
+    return rly.get_interval_estimates(score_dict, func, reps=resamples)
+
+
+def with_interval(point, interval):
+    """'0.73 [0.20, 1.00]' from rliable's point estimate and CI."""
+    low, high = np.ravel(interval)
+    return f"{np.ravel(point)[0]:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def aggregate_table(rows, resamples, seed):
+    """Markdown rows: each method's IQM of the final success and of the mean success over the run, with CIs."""
+    final = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "final_success").items()}
+    average = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "mean_success").items()}
+    final_iqm, final_ci = interval_estimates(final, iqm, resamples, seed)
+    average_iqm, average_ci = interval_estimates(average, iqm, resamples, seed)
+    lines = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
+    for method in final:
+        lines.append(f"| {method} | {with_interval(final_iqm[method], final_ci[method])} | "
+                     f"{with_interval(average_iqm[method], average_ci[method])} | {final[method].size} |")  # fmt: skip
+    return lines
+
+
+def probabilities_of_improvement(scores, resamples, seed):
+    """{(x, y): (P(x > y), CI low, CI high)} on the tasks x and y share, for every ordered pair that shares one."""
+    pairs = {}
+    for x, y in itertools.combinations(scores, 2):
+        shared = sorted(set(scores[x]) & set(scores[y]))
+        if shared:
+            pairs[x, y] = [score_matrix(scores[x], shared), score_matrix(scores[y], shared)]
+    points, intervals = interval_estimates(pairs, metrics.probability_of_improvement, resamples, seed)
+    estimates = {}
+    for (x, y), point in points.items():
+        low, high = np.ravel(intervals[x, y])
+        estimates[x, y] = (float(point), float(low), float(high))
+        # Mann-Whitney's U counts a tie as half, so P(y > x) = 1 - P(x > y) on every resample
+        estimates[y, x] = (1 - float(point), 1 - float(high), 1 - float(low))
+    return estimates
+
+
+def improvement_table(rows, resamples, seed):
+    """Markdown rows: P(row > column) on the final success, with CIs; '-' on the diagonal and without shared tasks."""
+    scores = scores_by_task(rows, "final_success")
+    estimates = probabilities_of_improvement(scores, resamples, seed)
+    cells = {pair: f"{p:.2f} [{low:.2f}, {high:.2f}]" for pair, (p, low, high) in estimates.items()}
+    lines = ["| P(row > column) | " + " | ".join(scores) + " |", "|-" * (len(scores) + 1) + "|"]
+    for x in scores:
+        lines.append(f"| {x} | " + " | ".join(cells.get((x, y), "-") for y in scores) + " |")
+    return lines
+
+
+def plot_performance_profile(rows, methods, path, resamples, seed):
+    """The fraction of runs whose final success exceeds each threshold, with CIs; colours as in the curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    final = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "final_success").items()}
+    thresholds = np.linspace(0, 1, 51)
+    np.random.seed(seed)  # as in interval_estimates: create_performance_profile takes no random state at all
+    profiles, intervals = rly.create_performance_profile(final, thresholds, reps=resamples)
+    figure, axis = plt.subplots(figsize=(8, 4))
+    plot_utils.plot_performance_profiles(
+        profiles, thresholds, performance_profile_cis=intervals, ax=axis,
+        colors={method: f"C{methods.index(method)}" for method in final}, xlabel=r"final success rate $\tau$",
+        ylabel=r"fraction of runs with final success $> \tau$", labelsize="medium", ticklabelsize="medium",
+    )  # fmt: skip
+    axis.set_title("performance profile")
+    legend = axis.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
+    for text, line in zip(legend.get_texts(), legend.get_lines()):
+        text.set_color(line.get_color())
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def write_aggregates(rows, out, header, resamples, seed):
+    """aggregate.md, probability_of_improvement.md and performance_profile.png; returns the two tables' lines."""
+    methods = sorted({row["method"] for row in rows})
+    bootstrap = f"95% stratified bootstrap CIs (rliable, {resamples} resamples, seed {seed})"
+    notes = uneven_seeds(scores_by_task(rows, "final_success"))
+    aggregate = aggregate_table(rows, resamples, seed)
+    improvement = improvement_table(rows, resamples, seed)
+    descriptions = {
+        "aggregate.md": (f"Interquartile mean over tasks x seeds, {bootstrap}.", aggregate),
+        "probability_of_improvement.md": (
+            "Probability of improvement on the final success: P(row > column) is the chance that a run of the row's "
+            "method ends with a higher success rate than a run of the column's on the same task (ties count half), "
+            f"averaged over the tasks both have; {bootstrap}.",
+            improvement,
+        ),
+    }
+    for name, (description, table) in descriptions.items():
+        paragraphs = [header, description, *(["\n".join(notes)] if notes else []), "\n".join(table)]
+        Path(out, name).write_text("\n\n".join(paragraphs) + "\n")
+    plot_performance_profile(rows, methods, os.path.join(out, "performance_profile.png"), resamples, seed)
+    return aggregate, improvement
+
+
+def report_sweep(args, rng):
+    """The outputs that need the runs: curves, first_goal.md, runs.csv and summary.csv; returns (summary rows, status,
+    first-goal table)."""
     results, unfinished = load_sweep(args.sweep, args.include_unfinished)
     if not results:
         raise SystemExit(
@@ -183,35 +369,19 @@ if __name__ == "__main__":
         )
     methods = sorted({method for method, _ in results})
     tasks = sorted({task for _, task in results})
+    rows = summarize(results)
     os.makedirs(args.out, exist_ok=True)
     for task in tasks:
         plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
-    finished = sum(len(runs) for runs in results.values())
-    status = f"{finished} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
-    uneven = [m for m in methods if any((m, t) not in results for t in tasks)]
-    if uneven:  # an IQM over other tasks is not comparable: say so beside the table
-        status += f"; not every method has every task ({', '.join(uneven)} lack some): compare their IQMs with care"
+    status = f"{len(rows)} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
+    status += missing_tasks(rows)
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
         file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
                    "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds (with "
                    "few seeds the interval is about their range); > marks runs that never reached it (counted as the "
                    "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
-    aggregate = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
-    for method in methods:
-        final = {t: np.array([r["success"][-1] for r in results[(method, t)]]) for t in tasks if (method, t) in results}
-        average = {t: np.array([r["success"].mean() for r in results[(method, t)]]) for t in tasks if (method, t) in results}
-        f, fl, fh = stratified_bootstrap_iqm(final, args.bootstrap, rng)
-        a, al, ah = stratified_bootstrap_iqm(average, args.bootstrap, rng)
-        aggregate.append(f"| {method} | {f:.2f} [{fl:.2f}, {fh:.2f}] | {a:.2f} [{al:.2f}, {ah:.2f}] | "
-                         f"{sum(len(v) for v in final.values())} |")  # fmt: skip
-    with open(os.path.join(args.out, "aggregate.md"), "w") as file:
-        file.write(
-            f"Sweep `{args.sweep}`: {status}.\n\nInterquartile mean over tasks x seeds, 95% stratified bootstrap CIs.\n\n"
-            + "\n".join(aggregate)
-            + "\n"
-        )
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate"])
@@ -222,10 +392,25 @@ if __name__ == "__main__":
                 )
     with open(os.path.join(args.out, "summary.csv"), "w", newline="") as file:
         writer = csv.writer(file)
-        writer.writerow(["method", "task", "seed", "final_success", "mean_success", "first_goal_env_step", "env_steps"])
-        for runs in results.values():
-            for r in runs:
-                writer.writerow([r["method"], r["task"], r["seed"], float(r["success"][-1]), float(r["success"].mean()),
-                                 r["first_goal"] if r["first_goal"] is not None else "", r["length"]])  # fmt: skip
-    print("\n".join([status, ""] + table + [""] + aggregate))
+        writer.writerow(SUMMARY_COLUMNS)
+        for row in rows:
+            first_goal = row["first_goal_env_step"]
+            writer.writerow([*(row[column] for column in SUMMARY_COLUMNS[:5]), "" if first_goal is None else first_goal,
+                             row["env_steps"]])  # fmt: skip
+    return rows, status, table
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    command = shlex.join(["python", *sys.argv])
+    if args.summary:
+        rows = read_summary(args.summary)
+        status, table = f"{len(rows)} runs" + missing_tasks(rows), []
+        os.makedirs(args.out, exist_ok=True)
+    else:
+        rows, status, table = report_sweep(args, np.random.default_rng(args.seed))
+    aggregate, improvement = write_aggregates(rows, args.out, f"`{command}`: {status}.", args.bootstrap, args.seed)
+    print("\n".join([status, ""] + (table + [""] if table else []) + aggregate + [""] + improvement))
+    if args.summary:
+        print("from the summary alone: the curves, first_goal.md and runs.csv need the runs (--sweep)")
     print(f"wrote {args.out}/")

@@ -1,0 +1,85 @@
+"""tools/train_ant_expert.py (the directional D4RL-ant policy) and the AntMaze data it steers in tools/make_maze_dataset.py."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+from conftest import REPO, explore, import_script, run_script
+
+TINY = ["--total-timesteps", 900, "--learning-starts", 256, "--checkpoint-frequency", 200, "--episode-length", 150,
+        "--hidden-dim", 32, "--eval-frequency", 450, "--eval-episodes", 1, "--log-frequency", 300]  # fmt: skip
+
+
+def train(out_dir, *extra, cwd, check=True):
+    return run_script("tools/train_ant_expert.py", "--out-dir", out_dir, *TINY, *extra, cwd=cwd, check=check)
+
+
+def test_a_killed_training_resumes_to_the_same_actor(tmp_path):
+    train(tmp_path / "full", cwd=tmp_path)
+    process = subprocess.Popen([sys.executable, str(REPO / "tools/train_ant_expert.py"), "--out-dir", str(tmp_path / "killed"),
+                                *map(str, TINY)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    deadline = time.time() + 300
+    while not (tmp_path / "killed" / "checkpoint.pt").exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    assert process.poll() is None, "the training ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (tmp_path / "killed" / "actor.pt").exists()
+    result = train(tmp_path / "killed", "--resume", cwd=tmp_path)
+    assert "resumed from" in result.stdout
+    full = torch.load(tmp_path / "full" / "actor.pt")["actor"]
+    resumed = torch.load(tmp_path / "killed" / "actor.pt")["actor"]
+    assert full.keys() == resumed.keys() and all(torch.equal(full[key], resumed[key]) for key in full)
+
+
+def test_training_refuses_to_clobber_or_resume_another_setting(tmp_path):
+    train(tmp_path / "run", "--total-timesteps", 400, cwd=tmp_path)
+    again = train(tmp_path / "run", "--total-timesteps", 400, cwd=tmp_path, check=False)
+    assert again.returncode == 2 and "pass --resume" in again.stderr
+    other = train(tmp_path / "run", "--total-timesteps", 400, "--hidden-dim", 64, "--resume", cwd=tmp_path, check=False)
+    assert other.returncode == 2 and "--hidden-dim 32, not 64" in other.stderr and "Traceback" not in other.stderr
+    bad = train(tmp_path / "new", "--gamma", 1.5, cwd=tmp_path, check=False)
+    assert bad.returncode == 2 and "--gamma 1.5" in bad.stderr and not (tmp_path / "new").exists()
+
+
+def test_the_directional_reward_is_the_displacement_along_the_command():
+    trainer = import_script("tools/train_ant_expert")
+    env = trainer.make_ant(episode_length=50, direction_interval=10, seed=0)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (29,) and np.isclose(np.linalg.norm(obs[-2:]), 1.0)  # body state (27) ++ unit direction
+    directions = [obs[-2:]]
+    for _ in range(30):
+        xy = env.unwrapped.data.qpos[:2].copy()
+        obs, reward, *_ = env.step(env.action_space.sample())
+        assert np.isclose(reward, (env.unwrapped.data.qpos[:2] - xy) @ directions[-1])
+        directions.append(obs[-2:])
+    assert len({tuple(np.round(d, 6)) for d in directions}) == 4  # resampled every 10 steps: 3 new directions
+
+
+def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(datasets, tmp_path):
+    trainer = import_script("tools/train_ant_expert")
+    torch.manual_seed(0)
+    expert = tmp_path / "actor.pt"
+    trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
+    result = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--dataset-id", "test/antmaze/tiny-ant-v0",
+                        "--num-steps", 300, "--episode-length", 100, "--expert", expert, cwd=tmp_path)  # fmt: skip
+    assert "quality:" in result.stdout and "free cells visited" in result.stdout
+    task = explore.TASKS["antmaze-tiny-v0"]
+    data, data_task = explore.load_dataset(task, explore.make_env(task), "test/antmaze/tiny-ant-v0")
+    assert data_task.ant == "d4rl" and data.observations.shape == (300, 29)
+    assert np.flatnonzero(data.episode_ends).tolist() == [99, 199, 299]
+    import minari
+
+    episode = next(minari.load_dataset("test/antmaze/tiny-ant-v0").iterate_episodes())
+    goals, success = episode.infos["goal"], episode.infos["success"]
+    reached = np.linalg.norm(episode.observations[1:, :2] - goals[:-1], axis=-1) <= 0.5
+    np.testing.assert_array_equal(success[1:], reached)  # success[t + 1]: action t reached the goal in force
+    np.testing.assert_array_equal(episode.rewards, reached.astype(float))
+    missing = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--expert", tmp_path / "none.pt",
+                         cwd=tmp_path, check=False)  # fmt: skip
+    assert missing.returncode == 2 and "train it with tools/train_ant_expert.py" in missing.stderr
