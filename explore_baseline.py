@@ -612,9 +612,9 @@ class ReplayBuffer:
         return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
 
     def load_state_dict(self, state):
-        self.size = state["size"]
-        for key, value in self.storage.items():
-            value[: len(state[key])] = state[key]
+        self.size = 0
+        self.extend(**{key: state[key] for key in self.storage})
+        self.size = state["size"]  # the number ever added: where the next write of a full ring buffer goes
 
 
 # [shared:replay-buffer] end
@@ -876,6 +876,15 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     }
 
 
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:offline-labels] begin
 def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
     """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
     mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
@@ -903,12 +912,7 @@ def interleave(offline, online, num_minibatches):
     )
 
 
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
-
-
-# [shared:rlpd-agent] end
+# [shared:offline-labels] end
 
 
 # [shared:evaluate] begin

@@ -654,9 +654,9 @@ class ReplayBuffer:
         return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
 
     def load_state_dict(self, state):
-        self.size = state["size"]
-        for key, value in self.storage.items():
-            value[: len(state[key])] = state[key]
+        self.size = 0
+        self.extend(**{key: state[key] for key in self.storage})
+        self.size = state["size"]  # the number ever added: where the next write of a full ring buffer goes
 
 
 # [shared:replay-buffer] end
@@ -918,6 +918,15 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     }
 
 
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:offline-labels] begin
 def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
     """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
     mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
@@ -945,12 +954,7 @@ def interleave(offline, online, num_minibatches):
     )
 
 
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
-
-
-# [shared:rlpd-agent] end
+# [shared:offline-labels] end
 
 
 # [shared:evaluate] begin
@@ -1083,15 +1087,6 @@ def segment_starts(episode_ends, horizon):
     return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
 
 
-def segment_returns(dataset, starts, horizon, gamma):
-    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
-    index = starts[:, None] + np.arange(horizon)
-    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
-    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
-
-
-@torch.no_grad()
 def run_skill(env, act, obs, skill, task, horizon, gamma, device):
     """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
     sum_k gamma^k r_k of the executed steps."""
@@ -1107,6 +1102,20 @@ def run_skill(env, act, obs, skill, task, horizon, gamma, device):
 
 
 # [shared:segments] end
+
+
+# [shared:segment-returns] begin
+def segment_returns(dataset, starts, horizon, gamma):
+    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    index = starts[:, None] + np.arange(horizon)
+    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
+    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+
+
+@torch.no_grad()
+
+# [shared:segment-returns] end
 
 
 # ALGO LOGIC: HILP networks
