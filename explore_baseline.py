@@ -472,8 +472,9 @@ def _read_d4rl_file(task, path):
         # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
         print(f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0")
         zeros = np.zeros(len(raw["terminals"]))
-        raw = dict(observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros,
-                   timeouts=raw["terminals"])  # fmt: skip
+        raw = dict(
+            observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros, timeouts=raw["terminals"]
+        )
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
@@ -929,7 +930,9 @@ def evaluate(task, env, policy, num_episodes, seed):
             episode_return, length = episode_return + float(reward), length + 1
             success = success or episode_success(task, info)
             done = terminated or truncated
-        returns.append(episode_return), lengths.append(length), successes.append(float(success))
+        returns.append(episode_return)
+        lengths.append(length)
+        successes.append(float(success))
     return np.array(returns), np.array(lengths), np.array(successes)
 
 
@@ -1091,7 +1094,9 @@ if __name__ == "__main__":
     )
     visited_cells = set()
 
-    episode_index, first_goal_step, last_eval_success, online, losses = 0, None, float("nan"), None, {}
+    episode_index = 0  # training episodes started: each has its own reset seed
+    first_goal_step, last_eval_success = None, float("nan")
+    online, losses = None, {}  # the newest online minibatch (the reward model trains on it) and the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])

@@ -514,8 +514,9 @@ def _read_d4rl_file(task, path):
         # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
         print(f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0")
         zeros = np.zeros(len(raw["terminals"]))
-        raw = dict(observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros,
-                   timeouts=raw["terminals"])  # fmt: skip
+        raw = dict(
+            observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros, timeouts=raw["terminals"]
+        )
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
@@ -971,7 +972,9 @@ def evaluate(task, env, policy, num_episodes, seed):
             episode_return, length = episode_return + float(reward), length + 1
             success = success or episode_success(task, info)
             done = terminated or truncated
-        returns.append(episode_return), lengths.append(length), successes.append(float(success))
+        returns.append(episode_return)
+        lengths.append(length)
+        successes.append(float(success))
     return np.array(returns), np.array(lengths), np.array(successes)
 
 
@@ -1087,6 +1090,7 @@ def segment_starts(episode_ends, horizon):
     return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
 
 
+@torch.no_grad()
 def run_skill(env, act, obs, skill, task, horizon, gamma, device):
     """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
     sum_k gamma^k r_k of the executed steps."""
@@ -1112,8 +1116,6 @@ def segment_returns(dataset, starts, horizon, gamma):
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
     return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
 
-
-@torch.no_grad()
 
 # [shared:segment-returns] end
 
@@ -1148,7 +1150,8 @@ class HILP(nn.Module):
         self.skill_value = LayerNormMLP(obs_dim + skill_dim, hidden_dim, 1)
         self.skill_critics = nn.ModuleList(LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2))
         self.phi_target, self.skill_critics_target = copy.deepcopy(self.phi), copy.deepcopy(self.skill_critics)
-        self.phi_target.requires_grad_(False), self.skill_critics_target.requires_grad_(False)
+        self.phi_target.requires_grad_(False)
+        self.skill_critics_target.requires_grad_(False)
         self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
         self.actor_mean = nn.Linear(hidden_dim, action_dim)
         flax_init_(self.actor_mean.weight.T, self.actor_mean.bias)
@@ -1225,8 +1228,12 @@ def hilp_losses(hilp, batch, goals, success, skills, args):
     mean, log_std = hilp.actor(obs, skills)
     log_prob = (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
     actor_loss = -(weights * log_prob).mean()
-    losses = {"hilp_value_loss": value_loss, "skill_value_loss": skill_value_loss, "skill_critic_loss": skill_critic_loss,
-              "skill_actor_loss": actor_loss}  # fmt: skip
+    losses = {
+        "hilp_value_loss": value_loss,
+        "skill_value_loss": skill_value_loss,
+        "skill_critic_loss": skill_critic_loss,
+        "skill_actor_loss": actor_loss,
+    }
     return value_loss + skill_value_loss + skill_critic_loss + actor_loss, losses
 
 
@@ -1235,8 +1242,8 @@ SKILL_KIND = "HILP"  # the skills.pt kind this script writes and reads
 
 def hilp_settings(args, task, obs_dim, action_dim):
     """What shapes the HILP skills; a skills.pt made with other values is refused."""
-    return dict(skill_maze=skill_maze(task), obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim,
-                hilp_hidden_dim=args.hilp_hidden_dim)  # fmt: skip
+    shapes = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, hilp_hidden_dim=args.hilp_hidden_dim)
+    return dict(skill_maze=skill_maze(task), **shapes)
 
 
 def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
@@ -1251,8 +1258,13 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
     actions = np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)  # as the reference's D4RLDataset
-    buffer.extend(observations=dataset.observations, actions=actions, rewards=dataset.rewards, masks=1.0 - dataset.terminals,
-                  next_observations=dataset.next_observations)  # fmt: skip
+    buffer.extend(
+        observations=dataset.observations,
+        actions=actions,
+        rewards=dataset.rewards,
+        masks=1.0 - dataset.terminals,
+        next_observations=dataset.next_observations,
+    )
     last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
     all_observations = buffer.storage["observations"]
     fixed_skills = None
@@ -1321,8 +1333,13 @@ def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536)
         later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
         labels.append(torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy())
     rewards, masks = segment_returns(dataset, starts, horizon, gamma)
-    return dict(observations=dataset.observations[starts], actions=np.concatenate(labels), rewards=rewards, masks=masks,
-                next_observations=dataset.next_observations[starts + horizon - 1])  # fmt: skip
+    return dict(
+        observations=dataset.observations[starts],
+        actions=np.concatenate(labels),
+        rewards=rewards,
+        masks=masks,
+        next_observations=dataset.next_observations[starts + horizon - 1],
+    )
 
 
 if __name__ == "__main__":
@@ -1437,7 +1454,9 @@ if __name__ == "__main__":
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
-    episode_index, first_goal_step, last_eval_success, online, losses = 0, None, float("nan"), None, {}
+    episode_index = 0  # training episodes started: each has its own reset seed
+    first_goal_step, last_eval_success = None, float("nan")
+    online, losses = None, {}  # the newest online minibatch (the reward model trains on it) and the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -1471,13 +1490,14 @@ if __name__ == "__main__":
             "visited_cells": sorted(visited_cells),
         }
 
-    eval_generator, eval_skill = torch.Generator(device=device), [None]
+    eval_generator, eval_skill = torch.Generator(device=device), None
 
     def policy(obs, step_in_episode):  # deterministic high level every H steps, sampled skill actor (as the reference)
+        global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
-            eval_skill[0] = unit_skill(torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound)))
-        return hilp.act(obs, eval_skill[0], eval_generator)[0].cpu().numpy()
+            eval_skill = unit_skill(torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound)))
+        return hilp.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
     start_time, needs_reset, global_step = time.time(), True, start_step

@@ -489,8 +489,9 @@ def _read_d4rl_file(task, path):
         # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
         print(f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0")
         zeros = np.zeros(len(raw["terminals"]))
-        raw = dict(observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros,
-                   timeouts=raw["terminals"])  # fmt: skip
+        raw = dict(
+            observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros, timeouts=raw["terminals"]
+        )
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
         fail(f"dataset file {path} lacks the D4RL keys {missing} (found {sorted(raw)})")
@@ -881,7 +882,9 @@ def evaluate(task, env, policy, num_episodes, seed):
             episode_return, length = episode_return + float(reward), length + 1
             success = success or episode_success(task, info)
             done = terminated or truncated
-        returns.append(episode_return), lengths.append(length), successes.append(float(success))
+        returns.append(episode_return)
+        lengths.append(length)
+        successes.append(float(success))
     return np.array(returns), np.array(lengths), np.array(successes)
 
 
@@ -997,6 +1000,7 @@ def segment_starts(episode_ends, horizon):
     return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
 
 
+@torch.no_grad()
 def run_skill(env, act, obs, skill, task, horizon, gamma, device):
     """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
     sum_k gamma^k r_k of the executed steps."""
@@ -1272,7 +1276,9 @@ if __name__ == "__main__":
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
-    episode_index, first_goal_step, last_eval_success, losses = 0, None, float("nan"), {}
+    episode_index = 0  # training episodes started: each has its own reset seed
+    first_goal_step, last_eval_success = None, float("nan")
+    losses = {}  # the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -1304,13 +1310,14 @@ if __name__ == "__main__":
             "visited_cells": sorted(visited_cells),
         }
 
-    eval_generator, eval_skill = torch.Generator(device=device), [None]
+    eval_generator, eval_skill = torch.Generator(device=device), None
 
     def policy(obs, step_in_episode):  # deterministic high level every H steps, sampled decoder (as the reference)
+        global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
-            eval_skill[0] = torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound))
-        return vae.act(obs, eval_skill[0], eval_generator)[0].cpu().numpy()
+            eval_skill = torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound))
+        return vae.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
     start_time, needs_reset, global_step = time.time(), True, start_step
