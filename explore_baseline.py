@@ -138,6 +138,302 @@ FLAG_RANGES = {
 }  # fmt: skip
 
 
+# ALGO LOGIC: networks
+# [shared:networks] begin
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def flax_init_(weight, bias=None):
+    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
+    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
+    bound = (6.0 / (fan_in + fan_out)) ** 0.5
+    nn.init.uniform_(weight, -bound, bound)
+    if bias is not None:
+        nn.init.zeros_(bias)
+
+
+def mlp(in_dim, hidden_dim, num_layers, out_dim):
+    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
+    layers, dim = [], in_dim
+    for _ in range(num_layers):
+        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
+        dim = hidden_dim
+    layers.append(nn.Linear(dim, out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+    return nn.Sequential(*layers)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
+
+    def __init__(self, num_members, in_dim, out_dim):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
+        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
+        flax_init_(self.weight)
+
+    def forward(self, x, members=None):
+        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        if x.dim() == 2:  # the same input for every member
+            x = x.expand(weight.shape[0], *x.shape)
+        return torch.baddbmm(bias, x, weight)
+
+
+class EnsembleMLP(nn.Module):
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+
+    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
+
+    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
+        super().__init__()
+        dims = [in_dim] + [hidden_dim] * num_layers
+        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norm_scales = nn.ParameterList(
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.norm_biases = nn.ParameterList(
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
+
+    def forward(self, x, members=None):
+        for i, linear in enumerate(self.hidden):
+            x = linear(x, members)
+            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
+                scale, bias = self.norm_scales[i], self.norm_biases[i]
+                if members is not None:
+                    scale, bias = scale[members], bias[members]
+                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
+            x = F.relu(x)
+        return self.out(x, members)
+
+
+class VectorizedQNetwork(nn.Module):
+    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
+        super().__init__()
+        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
+
+    def forward(self, obs, actions, members=None):
+        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.mean = nn.Linear(hidden_dim, action_dim)
+        self.log_std = nn.Linear(hidden_dim, action_dim)
+        for head in (self.mean, self.log_std):
+            flax_init_(head.weight.T, head.bias)
+
+    def forward(self, obs):
+        features = self.trunk(obs)
+        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs, generator=None):
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
+        pre_tanh = mean + log_std.exp() * noise
+        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
+        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
+
+    def deterministic(self, obs):
+        return torch.tanh(self(obs)[0])
+
+
+# [shared:networks] end
+
+
+# [shared:rnd] begin
+class RND(nn.Module):
+    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
+        super().__init__()
+        self.coef = coef
+        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
+        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
+
+    def error(self, obs, actions):
+        x = torch.cat([obs, actions], -1)
+        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
+
+    @torch.no_grad()
+    def bonus(self, obs, actions):
+        return self.coef * self.error(obs, actions)
+
+
+# [shared:rnd] end
+
+
+# [shared:reward-model] begin
+class RewardModel(nn.Module):
+    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.net = EnsembleMLP(2, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=False)
+
+    def forward(self, obs, actions):
+        reward, mask_logit = self.net(torch.cat([obs, actions], -1)).squeeze(-1)
+        return reward, mask_logit
+
+    @torch.no_grad()
+    def predict(self, obs, actions):
+        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        reward, mask_logit = self(obs, actions)
+        return reward, torch.sigmoid(mask_logit)
+
+
+def update_reward_model(reward_model, optimizer, online, num_slices):
+    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
+        reward, mask_logit = reward_model(obs, actions)
+        reward_loss = F.mse_loss(reward, rewards)
+        mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
+        optimizer.zero_grad(set_to_none=True)
+        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        optimizer.step()
+    return reward_loss.detach(), mask_loss.detach()
+
+
+# [shared:reward-model] end
+
+
+# [shared:rlpd-agent] begin
+class RLPDAgent(nn.Module):
+    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
+        super().__init__()
+        self.actor = Actor(obs_dim, action_dim, hidden_dim)
+        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
+
+    def make_optimizers(self, args):
+        # fused Adam: one kernel for all parameters instead of one per tensor
+        return {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
+            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
+        }
+
+
+def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+    with torch.no_grad():
+        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
+        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
+        if backup_entropy:
+            next_q = next_q - alpha * next_log_probs
+        target_q = batch.rewards + gamma * batch.masks * next_q
+    q = critic(batch.observations, batch.actions)
+    return (q - target_q).pow(2).mean(), q.mean()
+
+
+def actor_loss_fn(actor, critic, obs, alpha):
+    actions, log_probs = actor.sample(obs)
+    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
+    return (alpha * log_probs - q).mean(), -log_probs.mean()
+
+
+def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
+    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
+    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
+    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    critic_loss, actor_loss = loss_fns
+    alpha = log_alpha.exp().detach()
+    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+        next_actions, next_log_probs = actor.sample(batch.next_observations)
+    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
+    size = args.batch_size
+    for i in range(args.utd_ratio):
+        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
+        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
+        qf_loss, q_values = critic_loss(
+            critic,
+            critic_target,
+            minibatch,
+            next_actions[i * size : (i + 1) * size],
+            next_log_probs[i * size : (i + 1) * size],
+            members,
+            alpha,
+            args.gamma,
+            args.backup_entropy,
+        )
+        optimizers["critic"].zero_grad(set_to_none=True)
+        qf_loss.backward()
+        optimizers["critic"].step()
+        with torch.no_grad():
+            torch._foreach_lerp_(target_params, critic_params, args.tau)
+    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
+    optimizers["actor"].zero_grad(set_to_none=True)
+    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
+    optimizers["actor"].step()
+    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
+    optimizers["alpha"].zero_grad(set_to_none=True)
+    alpha_loss.backward()
+    optimizers["alpha"].step()
+    return {
+        "qf_loss": qf_loss.detach(),
+        "q_values": q_values.detach(),
+        "actor_loss": policy_loss.detach(),
+        "alpha_loss": alpha_loss.detach(),
+        "entropy": entropy.detach(),
+        "alpha": alpha,
+    }
+
+
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:offline-labels] begin
+def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
+    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
+    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
+    if relabel_type == "gt":
+        rewards, masks = offline.rewards, offline.masks
+    else:
+        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
+        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
+    if use_rnd:
+        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
+    return offline._replace(rewards=rewards, masks=masks)
+
+
+def interleave(offline, online, num_minibatches):
+    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    if offline is None:
+        return online
+    return Batch(
+        *(
+            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
+                -1, *a.shape[1:]
+            )
+            for a, b in zip(offline, online)
+        )
+    )
+
+
+# [shared:offline-labels] end
+
+
+# PLUMBING: the task table, reading the data, the replay buffer, evaluation, checkpoints (shared by the scripts)
 # [shared:tasks] begin
 @dataclass(frozen=True)
 class Task:
@@ -619,301 +915,6 @@ class ReplayBuffer:
 
 
 # [shared:replay-buffer] end
-
-
-# ALGO LOGIC: networks
-# [shared:networks] begin
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-
-
-def flax_init_(weight, bias=None):
-    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
-    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
-    bound = (6.0 / (fan_in + fan_out)) ** 0.5
-    nn.init.uniform_(weight, -bound, bound)
-    if bias is not None:
-        nn.init.zeros_(bias)
-
-
-def mlp(in_dim, hidden_dim, num_layers, out_dim):
-    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
-    layers, dim = [], in_dim
-    for _ in range(num_layers):
-        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
-        dim = hidden_dim
-    layers.append(nn.Linear(dim, out_dim))
-    for layer in layers:
-        if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
-    return nn.Sequential(*layers)
-
-
-class EnsembleLinear(nn.Module):
-    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
-
-    def __init__(self, num_members, in_dim, out_dim):
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
-        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
-        flax_init_(self.weight)
-
-    def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        if x.dim() == 2:  # the same input for every member
-            x = x.expand(weight.shape[0], *x.shape)
-        return torch.baddbmm(bias, x, weight)
-
-
-class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
-
-    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
-
-    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
-        super().__init__()
-        dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
-
-    def forward(self, x, members=None):
-        for i, linear in enumerate(self.hidden):
-            x = linear(x, members)
-            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
-                scale, bias = self.norm_scales[i], self.norm_biases[i]
-                if members is not None:
-                    scale, bias = scale[members], bias[members]
-                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
-            x = F.relu(x)
-        return self.out(x, members)
-
-
-class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
-        super().__init__()
-        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
-
-    def forward(self, obs, actions, members=None):
-        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
-
-
-class Actor(nn.Module):
-    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim):
-        super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
-        self.mean = nn.Linear(hidden_dim, action_dim)
-        self.log_std = nn.Linear(hidden_dim, action_dim)
-        for head in (self.mean, self.log_std):
-            flax_init_(head.weight.T, head.bias)
-
-    def forward(self, obs):
-        features = self.trunk(obs)
-        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
-
-    def sample(self, obs, generator=None):
-        mean, log_std = self(obs)
-        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
-        pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
-        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
-        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
-        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
-
-    def deterministic(self, obs):
-        return torch.tanh(self(obs)[0])
-
-
-# [shared:networks] end
-
-
-# [shared:rnd] begin
-class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
-        super().__init__()
-        self.coef = coef
-        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
-        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
-
-    def error(self, obs, actions):
-        x = torch.cat([obs, actions], -1)
-        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
-
-    @torch.no_grad()
-    def bonus(self, obs, actions):
-        return self.coef * self.error(obs, actions)
-
-
-# [shared:rnd] end
-
-
-# [shared:reward-model] begin
-class RewardModel(nn.Module):
-    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim):
-        super().__init__()
-        self.net = EnsembleMLP(2, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=False)
-
-    def forward(self, obs, actions):
-        reward, mask_logit = self.net(torch.cat([obs, actions], -1)).squeeze(-1)
-        return reward, mask_logit
-
-    @torch.no_grad()
-    def predict(self, obs, actions):
-        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
-        reward, mask_logit = self(obs, actions)
-        return reward, torch.sigmoid(mask_logit)
-
-
-def update_reward_model(reward_model, optimizer, online, num_slices):
-    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
-    for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
-        reward, mask_logit = reward_model(obs, actions)
-        reward_loss = F.mse_loss(reward, rewards)
-        mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
-        optimizer.zero_grad(set_to_none=True)
-        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
-        optimizer.step()
-    return reward_loss.detach(), mask_loss.detach()
-
-
-# [shared:reward-model] end
-
-
-# [shared:rlpd-agent] begin
-class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
-        super().__init__()
-        self.actor = Actor(obs_dim, action_dim, hidden_dim)
-        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
-
-    def make_optimizers(self, args):
-        # fused Adam: one kernel for all parameters instead of one per tensor
-        return {
-            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
-            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
-            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
-        }
-
-
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
-    with torch.no_grad():
-        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
-        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
-        if backup_entropy:
-            next_q = next_q - alpha * next_log_probs
-        target_q = batch.rewards + gamma * batch.masks * next_q
-    q = critic(batch.observations, batch.actions)
-    return (q - target_q).pow(2).mean(), q.mean()
-
-
-def actor_loss_fn(actor, critic, obs, alpha):
-    actions, log_probs = actor.sample(obs)
-    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
-    return (alpha * log_probs - q).mean(), -log_probs.mean()
-
-
-def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
-    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
-    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
-    critic_loss, actor_loss = loss_fns
-    alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
-        next_actions, next_log_probs = actor.sample(batch.next_observations)
-    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
-    size = args.batch_size
-    for i in range(args.utd_ratio):
-        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
-        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
-        qf_loss, q_values = critic_loss(
-            critic,
-            critic_target,
-            minibatch,
-            next_actions[i * size : (i + 1) * size],
-            next_log_probs[i * size : (i + 1) * size],
-            members,
-            alpha,
-            args.gamma,
-            args.backup_entropy,
-        )
-        optimizers["critic"].zero_grad(set_to_none=True)
-        qf_loss.backward()
-        optimizers["critic"].step()
-        with torch.no_grad():
-            torch._foreach_lerp_(target_params, critic_params, args.tau)
-    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
-    optimizers["actor"].zero_grad(set_to_none=True)
-    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
-    optimizers["actor"].step()
-    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
-    optimizers["alpha"].zero_grad(set_to_none=True)
-    alpha_loss.backward()
-    optimizers["alpha"].step()
-    return {
-        "qf_loss": qf_loss.detach(),
-        "q_values": q_values.detach(),
-        "actor_loss": policy_loss.detach(),
-        "alpha_loss": alpha_loss.detach(),
-        "entropy": entropy.detach(),
-        "alpha": alpha,
-    }
-
-
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
-
-
-# [shared:rlpd-agent] end
-
-
-# [shared:offline-labels] begin
-def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
-    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
-    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
-    if relabel_type == "gt":
-        rewards, masks = offline.rewards, offline.masks
-    else:
-        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
-        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
-    if use_rnd:
-        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
-    return offline._replace(rewards=rewards, masks=masks)
-
-
-def interleave(offline, online, num_minibatches):
-    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
-    if offline is None:
-        return online
-    return Batch(
-        *(
-            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
-                -1, *a.shape[1:]
-            )
-            for a, b in zip(offline, online)
-        )
-    )
-
-
-# [shared:offline-labels] end
 
 
 # [shared:evaluate] begin

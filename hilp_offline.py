@@ -180,6 +180,562 @@ FLAG_RANGES = {
 }  # fmt: skip
 
 
+# ALGO LOGIC: networks
+# [shared:networks] begin
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def flax_init_(weight, bias=None):
+    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
+    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
+    bound = (6.0 / (fan_in + fan_out)) ** 0.5
+    nn.init.uniform_(weight, -bound, bound)
+    if bias is not None:
+        nn.init.zeros_(bias)
+
+
+def mlp(in_dim, hidden_dim, num_layers, out_dim):
+    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
+    layers, dim = [], in_dim
+    for _ in range(num_layers):
+        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
+        dim = hidden_dim
+    layers.append(nn.Linear(dim, out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+    return nn.Sequential(*layers)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
+
+    def __init__(self, num_members, in_dim, out_dim):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
+        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
+        flax_init_(self.weight)
+
+    def forward(self, x, members=None):
+        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        if x.dim() == 2:  # the same input for every member
+            x = x.expand(weight.shape[0], *x.shape)
+        return torch.baddbmm(bias, x, weight)
+
+
+class EnsembleMLP(nn.Module):
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+
+    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
+
+    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
+        super().__init__()
+        dims = [in_dim] + [hidden_dim] * num_layers
+        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norm_scales = nn.ParameterList(
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.norm_biases = nn.ParameterList(
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
+
+    def forward(self, x, members=None):
+        for i, linear in enumerate(self.hidden):
+            x = linear(x, members)
+            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
+                scale, bias = self.norm_scales[i], self.norm_biases[i]
+                if members is not None:
+                    scale, bias = scale[members], bias[members]
+                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
+            x = F.relu(x)
+        return self.out(x, members)
+
+
+class VectorizedQNetwork(nn.Module):
+    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
+        super().__init__()
+        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
+
+    def forward(self, obs, actions, members=None):
+        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.mean = nn.Linear(hidden_dim, action_dim)
+        self.log_std = nn.Linear(hidden_dim, action_dim)
+        for head in (self.mean, self.log_std):
+            flax_init_(head.weight.T, head.bias)
+
+    def forward(self, obs):
+        features = self.trunk(obs)
+        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs, generator=None):
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
+        pre_tanh = mean + log_std.exp() * noise
+        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
+        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
+
+    def deterministic(self, obs):
+        return torch.tanh(self(obs)[0])
+
+
+# [shared:networks] end
+
+
+# [shared:rnd] begin
+class RND(nn.Module):
+    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
+        super().__init__()
+        self.coef = coef
+        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
+        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
+
+    def error(self, obs, actions):
+        x = torch.cat([obs, actions], -1)
+        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
+
+    @torch.no_grad()
+    def bonus(self, obs, actions):
+        return self.coef * self.error(obs, actions)
+
+
+# [shared:rnd] end
+
+
+# [shared:reward-model] begin
+class RewardModel(nn.Module):
+    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.net = EnsembleMLP(2, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=False)
+
+    def forward(self, obs, actions):
+        reward, mask_logit = self.net(torch.cat([obs, actions], -1)).squeeze(-1)
+        return reward, mask_logit
+
+    @torch.no_grad()
+    def predict(self, obs, actions):
+        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        reward, mask_logit = self(obs, actions)
+        return reward, torch.sigmoid(mask_logit)
+
+
+def update_reward_model(reward_model, optimizer, online, num_slices):
+    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
+        reward, mask_logit = reward_model(obs, actions)
+        reward_loss = F.mse_loss(reward, rewards)
+        mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
+        optimizer.zero_grad(set_to_none=True)
+        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        optimizer.step()
+    return reward_loss.detach(), mask_loss.detach()
+
+
+# [shared:reward-model] end
+
+
+# [shared:rlpd-agent] begin
+class RLPDAgent(nn.Module):
+    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
+        super().__init__()
+        self.actor = Actor(obs_dim, action_dim, hidden_dim)
+        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
+
+    def make_optimizers(self, args):
+        # fused Adam: one kernel for all parameters instead of one per tensor
+        return {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
+            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
+        }
+
+
+def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+    with torch.no_grad():
+        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
+        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
+        if backup_entropy:
+            next_q = next_q - alpha * next_log_probs
+        target_q = batch.rewards + gamma * batch.masks * next_q
+    q = critic(batch.observations, batch.actions)
+    return (q - target_q).pow(2).mean(), q.mean()
+
+
+def actor_loss_fn(actor, critic, obs, alpha):
+    actions, log_probs = actor.sample(obs)
+    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
+    return (alpha * log_probs - q).mean(), -log_probs.mean()
+
+
+def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
+    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
+    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
+    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    critic_loss, actor_loss = loss_fns
+    alpha = log_alpha.exp().detach()
+    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+        next_actions, next_log_probs = actor.sample(batch.next_observations)
+    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
+    size = args.batch_size
+    for i in range(args.utd_ratio):
+        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
+        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
+        qf_loss, q_values = critic_loss(
+            critic,
+            critic_target,
+            minibatch,
+            next_actions[i * size : (i + 1) * size],
+            next_log_probs[i * size : (i + 1) * size],
+            members,
+            alpha,
+            args.gamma,
+            args.backup_entropy,
+        )
+        optimizers["critic"].zero_grad(set_to_none=True)
+        qf_loss.backward()
+        optimizers["critic"].step()
+        with torch.no_grad():
+            torch._foreach_lerp_(target_params, critic_params, args.tau)
+    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
+    optimizers["actor"].zero_grad(set_to_none=True)
+    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
+    optimizers["actor"].step()
+    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
+    optimizers["alpha"].zero_grad(set_to_none=True)
+    alpha_loss.backward()
+    optimizers["alpha"].step()
+    return {
+        "qf_loss": qf_loss.detach(),
+        "q_values": q_values.detach(),
+        "actor_loss": policy_loss.detach(),
+        "alpha_loss": alpha_loss.detach(),
+        "entropy": entropy.detach(),
+        "alpha": alpha,
+    }
+
+
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:offline-labels] begin
+def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
+    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
+    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
+    if relabel_type == "gt":
+        rewards, masks = offline.rewards, offline.masks
+    else:
+        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
+        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
+    if use_rnd:
+        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
+    return offline._replace(rewards=rewards, masks=masks)
+
+
+def interleave(offline, online, num_minibatches):
+    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    if offline is None:
+        return online
+    return Batch(
+        *(
+            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
+                -1, *a.shape[1:]
+            )
+            for a, b in zip(offline, online)
+        )
+    )
+
+
+# [shared:offline-labels] end
+
+
+# [shared:segments] begin
+def segment_starts(episode_ends, horizon):
+    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+
+
+@torch.no_grad()
+def run_skill(env, act, obs, skill, task, horizon, gamma, device):
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
+    sum_k gamma^k r_k of the executed steps."""
+    reward, positions = 0.0, []
+    for k in range(horizon):
+        positions.append(obs[:2])
+        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
+        obs, env_reward, terminated, truncated, info = env.step(action)
+        reward += gamma**k * training_reward(task, env_reward)
+        if terminated or truncated:
+            break
+    return obs, reward, terminated, truncated, info, k + 1, positions
+
+
+# [shared:segments] end
+
+
+# [shared:segment-returns] begin
+def segment_returns(dataset, starts, horizon, gamma):
+    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    index = starts[:, None] + np.arange(horizon)
+    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
+    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+
+
+# [shared:segment-returns] end
+
+
+# ALGO LOGIC: HILP networks
+class LayerNormMLP(nn.Module):
+    """HILP's MLP: (Dense -> GELU -> LayerNorm) x 3, then Dense; Flax initialisation and LayerNorm eps."""
+
+    def __init__(self, in_dim, hidden_dim, out_dim, num_layers=3):
+        super().__init__()
+        layers, dim = [], in_dim
+        for _ in range(num_layers):
+            layers += [nn.Linear(dim, hidden_dim), nn.GELU(approximate="tanh"), nn.LayerNorm(hidden_dim, eps=1e-6)]
+            dim = hidden_dim
+        layers.append(nn.Linear(dim, out_dim))
+        for layer in layers:
+            if isinstance(layer, nn.Linear):
+                flax_init_(layer.weight.T, layer.bias)
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, *inputs):
+        return self.net(torch.cat(inputs, -1))
+
+
+class HILP(nn.Module):
+    """Two Hilbert representations phi_1,2 (and targets), the skill value V(s,z), twin skill critics Q(s,z,a) (and
+    targets), and the skill actor pi(a|s,z): ReLU MLP, small-init mean head, state-independent log-std in [-5, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim):
+        super().__init__()
+        self.phi = nn.ModuleList(LayerNormMLP(obs_dim, hidden_dim, skill_dim) for _ in range(2))
+        self.skill_value = LayerNormMLP(obs_dim + skill_dim, hidden_dim, 1)
+        self.skill_critics = nn.ModuleList(LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2))
+        self.phi_target, self.skill_critics_target = copy.deepcopy(self.phi), copy.deepcopy(self.skill_critics)
+        self.phi_target.requires_grad_(False)
+        self.skill_critics_target.requires_grad_(False)
+        self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
+        self.actor_mean = nn.Linear(hidden_dim, action_dim)
+        flax_init_(self.actor_mean.weight.T, self.actor_mean.bias)
+        self.actor_mean.weight.data.mul_(0.1)  # flax variance_scaling(0.01) = xavier bound x 0.1
+        self.actor_log_std = nn.Parameter(torch.zeros(action_dim))
+
+    @staticmethod
+    def values(phis, obs, goals):
+        """V_i(s, g) = -||phi_i(s) - phi_i(g)||, one row per phi."""
+        return torch.stack([-(phi(obs) - phi(goals)).pow(2).sum(-1).clamp(min=1e-6).sqrt() for phi in phis])
+
+    def represent(self, obs):
+        return self.phi[0](obs)
+
+    def actor(self, obs, skill):
+        return self.actor_mean(self.actor_trunk(torch.cat([obs, skill], -1))), self.actor_log_std.clamp(-5.0, 2.0)
+
+    def act(self, obs, skill, generator=None):
+        """A low-level action: a sample of the skill actor clipped to [-1, 1] (also at evaluation, as the reference)."""
+        mean, log_std = self.actor(obs, skill)
+        return (mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)).clamp(-1.0, 1.0)
+
+
+# ALGO LOGIC: algorithm functions
+def expectile_loss(advantage, difference, expectile):
+    """Asymmetric L2: weight `expectile` where the advantage is >= 0, 1 - expectile elsewhere (IQL)."""
+    return torch.where(advantage >= 0, expectile, 1 - expectile) * difference.pow(2)
+
+
+def last_index_of_episode(episode_ends):
+    """For every transition, the index of the last transition of its episode."""
+    last = np.flatnonzero(episode_ends)
+    return last[np.searchsorted(last, np.arange(len(episode_ends)))]
+
+
+def sample_goals(index, last_index, p_trajgoal, gamma, size):
+    """HILP's goals: with p_trajgoal the state at t + Geometric(1 - gamma) offset (capped at the episode's last state),
+    else a uniformly random dataset state; success where the goal is the current state."""
+    offset = torch.ceil(torch.log(1 - torch.rand(len(index))) / np.log(gamma)).long()
+    trajectory_goal = torch.minimum(index + offset, last_index[index])
+    random_goal = torch.randint(0, size, (len(index),))
+    goal = torch.where(torch.rand(len(index)) < p_trajgoal, trajectory_goal, random_goal)
+    return goal, (goal == index).float()
+
+
+def random_skills(count, skill_dim, device):
+    """Uniformly random unit directions in R^skill_dim."""
+    skills = torch.randn(count, skill_dim, device=device)
+    return skills / skills.norm(dim=-1, keepdim=True)
+
+
+def hilp_losses(hilp, batch, goals, success, skills, args):
+    """The four HILP losses (hilp.py): goal-conditioned value (phi), skill value, skill critics, AWR skill actor."""
+    obs, actions, next_obs = batch.observations, batch.actions, batch.next_observations
+    rewards, masks = success - 1.0, 1.0 - success  # -1 per step, 0 at the goal, which ends the goal's episode
+    with torch.no_grad():
+        next_v = hilp.values(hilp.phi_target, next_obs, goals)
+        advantage = rewards + args.hilp_gamma * masks * next_v.min(0).values - hilp.values(hilp.phi_target, obs, goals).mean(0)
+        targets = rewards + args.hilp_gamma * masks * next_v  # one TD target per phi
+    value_loss = expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile).mean(1).sum()
+
+    with torch.no_grad():  # the skill reward: progress of phi along the skill direction
+        skill_reward = ((hilp.represent(next_obs) - hilp.represent(obs)) * skills).sum(-1)
+        target_q = (
+            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target]).min(0).values.squeeze(-1)
+        )
+        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
+    skill_v = hilp.skill_value(obs, skills).squeeze(-1)
+    skill_value_loss = expectile_loss(target_q - skill_v, target_q - skill_v, args.skill_expectile).mean()
+    q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
+    skill_critic_loss = (q - critic_target).pow(2).mean(1).sum()
+
+    weights = torch.exp(args.awr_temperature * (target_q - skill_v.detach())).clamp(max=100.0)
+    mean, log_std = hilp.actor(obs, skills)
+    log_prob = (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+    actor_loss = -(weights * log_prob).mean()
+    losses = {
+        "hilp_value_loss": value_loss,
+        "skill_value_loss": skill_value_loss,
+        "skill_critic_loss": skill_critic_loss,
+        "skill_actor_loss": actor_loss,
+    }
+    return value_loss + skill_value_loss + skill_critic_loss + actor_loss, losses
+
+
+SKILL_KIND = "HILP"  # the skills.pt kind this script writes and reads
+
+
+def hilp_settings(args, task, obs_dim, action_dim):
+    """What shapes the HILP skills; a skills.pt made with other values is refused."""
+    shapes = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, hilp_hidden_dim=args.hilp_hidden_dim)
+    return dict(skill_maze=skill_maze(task), **shapes)
+
+
+def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
+    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions, logged to
+    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
+    optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
+    first_step = 1
+    if resume:
+        hilp.load_state_dict(resume["skills"])
+        optimizer.load_state_dict(resume["skills_optimizer"])
+        first_step = resume["offline_step"] + 1
+    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
+    buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
+    actions = np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)  # as the reference's D4RLDataset
+    buffer.extend(
+        observations=dataset.observations,
+        actions=actions,
+        rewards=dataset.rewards,
+        masks=1.0 - dataset.terminals,
+        next_observations=dataset.next_observations,
+    )
+    last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
+    all_observations = buffer.storage["observations"]
+    fixed_skills = None
+    if args.hilp_fixed_skills:  # drawn once, before the first step (and kept in the checkpoint)
+        fixed_skills = resume["fixed_skills"] if resume else random_skills(args.hilp_batch_size, args.skill_dim, device)
+    if resume:  # last, so nothing above draws from the restored stream
+        torch.set_rng_state(resume["torch_rng"])
+    targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
+    step_start = time.time()
+    for offline_step in range(first_step, args.offline_steps + 1):
+        index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
+        goal_index, success = sample_goals(index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size)
+        batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
+        # the correct HILP resamples the skills every batch; the fork SUPE used reused one batch (hilp_fixed_skills)
+        skills = fixed_skills if fixed_skills is not None else random_skills(args.hilp_batch_size, args.skill_dim, device)
+        loss, losses = hilp_losses(hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        with torch.no_grad():  # HILP updates its targets from the pre-step parameters
+            for target, online in targets:
+                torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), args.hilp_tau)
+        optimizer.step()
+        if offline_step % args.hilp_log_frequency == 0 or offline_step == args.offline_steps:
+            step_time = (time.time() - step_start) / (offline_step % args.hilp_log_frequency or args.hilp_log_frequency)
+            for name, value in losses.items():
+                if not np.isfinite(value.item()):
+                    fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
+                writer.add_scalar(f"offline/{name}", value.item(), offline_step)
+            writer.add_scalar("offline/step_time", step_time, offline_step)
+            eta = (args.offline_steps - offline_step) * step_time / 3600
+            print(
+                f"offline step {offline_step}/{args.offline_steps}  value {losses['hilp_value_loss'].item():.3f}  "
+                f"actor {losses['skill_actor_loss'].item():.3f}  {step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
+                flush=True,
+            )
+            step_start = time.time()
+        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
+            state = {"skills": hilp.state_dict(), "skills_optimizer": optimizer.state_dict(), "fixed_skills": fixed_skills}
+            state["torch_rng"] = torch.get_rng_state()
+            save_checkpoint(
+                f"runs/{run_name}/checkpoint.pt",
+                {
+                    "args": vars(args),
+                    "run_name": run_name,
+                    "phase": "offline",
+                    "global_step": 0,
+                    "offline_step": offline_step,
+                    **state,
+                },
+            )
+    writer.close()
+
+
+def unit_skill(raw):
+    """Normalise to a unit direction; the zero vector stays zero instead of becoming NaN."""
+    return raw / raw.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+
+
+@torch.no_grad()
+def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536):
+    """Every allowed segment -> one high-level transition (s_t, tanh(unit(phi(s_t+H) - phi(s_t))), reward, mask, s_t+H)."""
+    labels = []
+    for begin in range(0, len(starts), chunk):
+        start = starts[begin : begin + chunk]
+        obs = torch.as_tensor(dataset.observations[start], device=device)
+        later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
+        labels.append(torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy())
+    rewards, masks = segment_returns(dataset, starts, horizon, gamma)
+    return dict(
+        observations=dataset.observations[starts],
+        actions=np.concatenate(labels),
+        rewards=rewards,
+        masks=masks,
+        next_observations=dataset.next_observations[starts + horizon - 1],
+    )
+
+
+# PLUMBING: the task table, reading the data, the replay buffer, evaluation, checkpoints (shared by the scripts)
 # [shared:tasks] begin
 @dataclass(frozen=True)
 class Task:
@@ -663,301 +1219,6 @@ class ReplayBuffer:
 # [shared:replay-buffer] end
 
 
-# ALGO LOGIC: networks
-# [shared:networks] begin
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-
-
-def flax_init_(weight, bias=None):
-    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
-    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
-    bound = (6.0 / (fan_in + fan_out)) ** 0.5
-    nn.init.uniform_(weight, -bound, bound)
-    if bias is not None:
-        nn.init.zeros_(bias)
-
-
-def mlp(in_dim, hidden_dim, num_layers, out_dim):
-    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
-    layers, dim = [], in_dim
-    for _ in range(num_layers):
-        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
-        dim = hidden_dim
-    layers.append(nn.Linear(dim, out_dim))
-    for layer in layers:
-        if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
-    return nn.Sequential(*layers)
-
-
-class EnsembleLinear(nn.Module):
-    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
-
-    def __init__(self, num_members, in_dim, out_dim):
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
-        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
-        flax_init_(self.weight)
-
-    def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        if x.dim() == 2:  # the same input for every member
-            x = x.expand(weight.shape[0], *x.shape)
-        return torch.baddbmm(bias, x, weight)
-
-
-class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
-
-    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
-
-    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
-        super().__init__()
-        dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
-
-    def forward(self, x, members=None):
-        for i, linear in enumerate(self.hidden):
-            x = linear(x, members)
-            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
-                scale, bias = self.norm_scales[i], self.norm_biases[i]
-                if members is not None:
-                    scale, bias = scale[members], bias[members]
-                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
-            x = F.relu(x)
-        return self.out(x, members)
-
-
-class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
-        super().__init__()
-        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
-
-    def forward(self, obs, actions, members=None):
-        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
-
-
-class Actor(nn.Module):
-    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim):
-        super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
-        self.mean = nn.Linear(hidden_dim, action_dim)
-        self.log_std = nn.Linear(hidden_dim, action_dim)
-        for head in (self.mean, self.log_std):
-            flax_init_(head.weight.T, head.bias)
-
-    def forward(self, obs):
-        features = self.trunk(obs)
-        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
-
-    def sample(self, obs, generator=None):
-        mean, log_std = self(obs)
-        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
-        pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
-        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
-        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
-        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
-
-    def deterministic(self, obs):
-        return torch.tanh(self(obs)[0])
-
-
-# [shared:networks] end
-
-
-# [shared:rnd] begin
-class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
-        super().__init__()
-        self.coef = coef
-        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
-        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
-
-    def error(self, obs, actions):
-        x = torch.cat([obs, actions], -1)
-        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
-
-    @torch.no_grad()
-    def bonus(self, obs, actions):
-        return self.coef * self.error(obs, actions)
-
-
-# [shared:rnd] end
-
-
-# [shared:reward-model] begin
-class RewardModel(nn.Module):
-    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim):
-        super().__init__()
-        self.net = EnsembleMLP(2, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=False)
-
-    def forward(self, obs, actions):
-        reward, mask_logit = self.net(torch.cat([obs, actions], -1)).squeeze(-1)
-        return reward, mask_logit
-
-    @torch.no_grad()
-    def predict(self, obs, actions):
-        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
-        reward, mask_logit = self(obs, actions)
-        return reward, torch.sigmoid(mask_logit)
-
-
-def update_reward_model(reward_model, optimizer, online, num_slices):
-    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
-    for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
-        reward, mask_logit = reward_model(obs, actions)
-        reward_loss = F.mse_loss(reward, rewards)
-        mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
-        optimizer.zero_grad(set_to_none=True)
-        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
-        optimizer.step()
-    return reward_loss.detach(), mask_loss.detach()
-
-
-# [shared:reward-model] end
-
-
-# [shared:rlpd-agent] begin
-class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
-        super().__init__()
-        self.actor = Actor(obs_dim, action_dim, hidden_dim)
-        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
-
-    def make_optimizers(self, args):
-        # fused Adam: one kernel for all parameters instead of one per tensor
-        return {
-            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
-            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
-            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
-        }
-
-
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
-    with torch.no_grad():
-        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
-        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
-        if backup_entropy:
-            next_q = next_q - alpha * next_log_probs
-        target_q = batch.rewards + gamma * batch.masks * next_q
-    q = critic(batch.observations, batch.actions)
-    return (q - target_q).pow(2).mean(), q.mean()
-
-
-def actor_loss_fn(actor, critic, obs, alpha):
-    actions, log_probs = actor.sample(obs)
-    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
-    return (alpha * log_probs - q).mean(), -log_probs.mean()
-
-
-def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
-    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
-    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
-    critic_loss, actor_loss = loss_fns
-    alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
-        next_actions, next_log_probs = actor.sample(batch.next_observations)
-    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
-    size = args.batch_size
-    for i in range(args.utd_ratio):
-        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
-        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
-        qf_loss, q_values = critic_loss(
-            critic,
-            critic_target,
-            minibatch,
-            next_actions[i * size : (i + 1) * size],
-            next_log_probs[i * size : (i + 1) * size],
-            members,
-            alpha,
-            args.gamma,
-            args.backup_entropy,
-        )
-        optimizers["critic"].zero_grad(set_to_none=True)
-        qf_loss.backward()
-        optimizers["critic"].step()
-        with torch.no_grad():
-            torch._foreach_lerp_(target_params, critic_params, args.tau)
-    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
-    optimizers["actor"].zero_grad(set_to_none=True)
-    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
-    optimizers["actor"].step()
-    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
-    optimizers["alpha"].zero_grad(set_to_none=True)
-    alpha_loss.backward()
-    optimizers["alpha"].step()
-    return {
-        "qf_loss": qf_loss.detach(),
-        "q_values": q_values.detach(),
-        "actor_loss": policy_loss.detach(),
-        "alpha_loss": alpha_loss.detach(),
-        "entropy": entropy.detach(),
-        "alpha": alpha,
-    }
-
-
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
-
-
-# [shared:rlpd-agent] end
-
-
-# [shared:offline-labels] begin
-def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
-    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
-    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
-    if relabel_type == "gt":
-        rewards, masks = offline.rewards, offline.masks
-    else:
-        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
-        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
-    if use_rnd:
-        rewards = rewards + rnd.bonus(offline.observations, offline.actions)
-    return offline._replace(rewards=rewards, masks=masks)
-
-
-def interleave(offline, online, num_minibatches):
-    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
-    if offline is None:
-        return online
-    return Batch(
-        *(
-            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
-                -1, *a.shape[1:]
-            )
-            for a, b in zip(offline, online)
-        )
-    )
-
-
-# [shared:offline-labels] end
-
-
 # [shared:evaluate] begin
 @torch.no_grad()
 def evaluate(task, env, policy, num_episodes, seed):
@@ -1080,266 +1341,6 @@ def load_skills(path, skills, expected):
 
 
 # [shared:skills-file] end
-
-
-# [shared:segments] begin
-def segment_starts(episode_ends, horizon):
-    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
-    ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
-
-
-@torch.no_grad()
-def run_skill(env, act, obs, skill, task, horizon, gamma, device):
-    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
-    sum_k gamma^k r_k of the executed steps."""
-    reward, positions = 0.0, []
-    for k in range(horizon):
-        positions.append(obs[:2])
-        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
-        obs, env_reward, terminated, truncated, info = env.step(action)
-        reward += gamma**k * training_reward(task, env_reward)
-        if terminated or truncated:
-            break
-    return obs, reward, terminated, truncated, info, k + 1, positions
-
-
-# [shared:segments] end
-
-
-# [shared:segment-returns] begin
-def segment_returns(dataset, starts, horizon, gamma):
-    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
-    index = starts[:, None] + np.arange(horizon)
-    alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
-    alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
-
-
-# [shared:segment-returns] end
-
-
-# ALGO LOGIC: HILP networks
-class LayerNormMLP(nn.Module):
-    """HILP's MLP: (Dense -> GELU -> LayerNorm) x 3, then Dense; Flax initialisation and LayerNorm eps."""
-
-    def __init__(self, in_dim, hidden_dim, out_dim, num_layers=3):
-        super().__init__()
-        layers, dim = [], in_dim
-        for _ in range(num_layers):
-            layers += [nn.Linear(dim, hidden_dim), nn.GELU(approximate="tanh"), nn.LayerNorm(hidden_dim, eps=1e-6)]
-            dim = hidden_dim
-        layers.append(nn.Linear(dim, out_dim))
-        for layer in layers:
-            if isinstance(layer, nn.Linear):
-                flax_init_(layer.weight.T, layer.bias)
-        self.net = nn.Sequential(*layers)
-
-    def forward(self, *inputs):
-        return self.net(torch.cat(inputs, -1))
-
-
-class HILP(nn.Module):
-    """Two Hilbert representations phi_1,2 (and targets), the skill value V(s,z), twin skill critics Q(s,z,a) (and
-    targets), and the skill actor pi(a|s,z): ReLU MLP, small-init mean head, state-independent log-std in [-5, 2]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim):
-        super().__init__()
-        self.phi = nn.ModuleList(LayerNormMLP(obs_dim, hidden_dim, skill_dim) for _ in range(2))
-        self.skill_value = LayerNormMLP(obs_dim + skill_dim, hidden_dim, 1)
-        self.skill_critics = nn.ModuleList(LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2))
-        self.phi_target, self.skill_critics_target = copy.deepcopy(self.phi), copy.deepcopy(self.skill_critics)
-        self.phi_target.requires_grad_(False)
-        self.skill_critics_target.requires_grad_(False)
-        self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
-        self.actor_mean = nn.Linear(hidden_dim, action_dim)
-        flax_init_(self.actor_mean.weight.T, self.actor_mean.bias)
-        self.actor_mean.weight.data.mul_(0.1)  # flax variance_scaling(0.01) = xavier bound x 0.1
-        self.actor_log_std = nn.Parameter(torch.zeros(action_dim))
-
-    @staticmethod
-    def values(phis, obs, goals):
-        """V_i(s, g) = -||phi_i(s) - phi_i(g)||, one row per phi."""
-        return torch.stack([-(phi(obs) - phi(goals)).pow(2).sum(-1).clamp(min=1e-6).sqrt() for phi in phis])
-
-    def represent(self, obs):
-        return self.phi[0](obs)
-
-    def actor(self, obs, skill):
-        return self.actor_mean(self.actor_trunk(torch.cat([obs, skill], -1))), self.actor_log_std.clamp(-5.0, 2.0)
-
-    def act(self, obs, skill, generator=None):
-        """A low-level action: a sample of the skill actor clipped to [-1, 1] (also at evaluation, as the reference)."""
-        mean, log_std = self.actor(obs, skill)
-        return (mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)).clamp(-1.0, 1.0)
-
-
-# ALGO LOGIC: algorithm functions
-def expectile_loss(advantage, difference, expectile):
-    """Asymmetric L2: weight `expectile` where the advantage is >= 0, 1 - expectile elsewhere (IQL)."""
-    return torch.where(advantage >= 0, expectile, 1 - expectile) * difference.pow(2)
-
-
-def last_index_of_episode(episode_ends):
-    """For every transition, the index of the last transition of its episode."""
-    last = np.flatnonzero(episode_ends)
-    return last[np.searchsorted(last, np.arange(len(episode_ends)))]
-
-
-def sample_goals(index, last_index, p_trajgoal, gamma, size):
-    """HILP's goals: with p_trajgoal the state at t + Geometric(1 - gamma) offset (capped at the episode's last state),
-    else a uniformly random dataset state; success where the goal is the current state."""
-    offset = torch.ceil(torch.log(1 - torch.rand(len(index))) / np.log(gamma)).long()
-    trajectory_goal = torch.minimum(index + offset, last_index[index])
-    random_goal = torch.randint(0, size, (len(index),))
-    goal = torch.where(torch.rand(len(index)) < p_trajgoal, trajectory_goal, random_goal)
-    return goal, (goal == index).float()
-
-
-def random_skills(count, skill_dim, device):
-    """Uniformly random unit directions in R^skill_dim."""
-    skills = torch.randn(count, skill_dim, device=device)
-    return skills / skills.norm(dim=-1, keepdim=True)
-
-
-def hilp_losses(hilp, batch, goals, success, skills, args):
-    """The four HILP losses (hilp.py): goal-conditioned value (phi), skill value, skill critics, AWR skill actor."""
-    obs, actions, next_obs = batch.observations, batch.actions, batch.next_observations
-    rewards, masks = success - 1.0, 1.0 - success  # -1 per step, 0 at the goal, which ends the goal's episode
-    with torch.no_grad():
-        next_v = hilp.values(hilp.phi_target, next_obs, goals)
-        advantage = rewards + args.hilp_gamma * masks * next_v.min(0).values - hilp.values(hilp.phi_target, obs, goals).mean(0)
-        targets = rewards + args.hilp_gamma * masks * next_v  # one TD target per phi
-    value_loss = expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile).mean(1).sum()
-
-    with torch.no_grad():  # the skill reward: progress of phi along the skill direction
-        skill_reward = ((hilp.represent(next_obs) - hilp.represent(obs)) * skills).sum(-1)
-        target_q = (
-            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target]).min(0).values.squeeze(-1)
-        )
-        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
-    skill_v = hilp.skill_value(obs, skills).squeeze(-1)
-    skill_value_loss = expectile_loss(target_q - skill_v, target_q - skill_v, args.skill_expectile).mean()
-    q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
-    skill_critic_loss = (q - critic_target).pow(2).mean(1).sum()
-
-    weights = torch.exp(args.awr_temperature * (target_q - skill_v.detach())).clamp(max=100.0)
-    mean, log_std = hilp.actor(obs, skills)
-    log_prob = (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
-    actor_loss = -(weights * log_prob).mean()
-    losses = {
-        "hilp_value_loss": value_loss,
-        "skill_value_loss": skill_value_loss,
-        "skill_critic_loss": skill_critic_loss,
-        "skill_actor_loss": actor_loss,
-    }
-    return value_loss + skill_value_loss + skill_critic_loss + actor_loss, losses
-
-
-SKILL_KIND = "HILP"  # the skills.pt kind this script writes and reads
-
-
-def hilp_settings(args, task, obs_dim, action_dim):
-    """What shapes the HILP skills; a skills.pt made with other values is refused."""
-    shapes = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, hilp_hidden_dim=args.hilp_hidden_dim)
-    return dict(skill_maze=skill_maze(task), **shapes)
-
-
-def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
-    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions, logged to
-    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
-    optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
-    first_step = 1
-    if resume:
-        hilp.load_state_dict(resume["skills"])
-        optimizer.load_state_dict(resume["skills_optimizer"])
-        first_step = resume["offline_step"] + 1
-    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
-    buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
-    actions = np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)  # as the reference's D4RLDataset
-    buffer.extend(
-        observations=dataset.observations,
-        actions=actions,
-        rewards=dataset.rewards,
-        masks=1.0 - dataset.terminals,
-        next_observations=dataset.next_observations,
-    )
-    last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
-    all_observations = buffer.storage["observations"]
-    fixed_skills = None
-    if args.hilp_fixed_skills:  # drawn once, before the first step (and kept in the checkpoint)
-        fixed_skills = resume["fixed_skills"] if resume else random_skills(args.hilp_batch_size, args.skill_dim, device)
-    if resume:  # last, so nothing above draws from the restored stream
-        torch.set_rng_state(resume["torch_rng"])
-    targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
-    step_start = time.time()
-    for offline_step in range(first_step, args.offline_steps + 1):
-        index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
-        goal_index, success = sample_goals(index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size)
-        batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
-        # the correct HILP resamples the skills every batch; the fork SUPE used reused one batch (hilp_fixed_skills)
-        skills = fixed_skills if fixed_skills is not None else random_skills(args.hilp_batch_size, args.skill_dim, device)
-        loss, losses = hilp_losses(hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        with torch.no_grad():  # HILP updates its targets from the pre-step parameters
-            for target, online in targets:
-                torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), args.hilp_tau)
-        optimizer.step()
-        if offline_step % args.hilp_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (offline_step % args.hilp_log_frequency or args.hilp_log_frequency)
-            for name, value in losses.items():
-                if not np.isfinite(value.item()):
-                    fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
-                writer.add_scalar(f"offline/{name}", value.item(), offline_step)
-            writer.add_scalar("offline/step_time", step_time, offline_step)
-            eta = (args.offline_steps - offline_step) * step_time / 3600
-            print(
-                f"offline step {offline_step}/{args.offline_steps}  value {losses['hilp_value_loss'].item():.3f}  "
-                f"actor {losses['skill_actor_loss'].item():.3f}  {step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
-                flush=True,
-            )
-            step_start = time.time()
-        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
-            state = {"skills": hilp.state_dict(), "skills_optimizer": optimizer.state_dict(), "fixed_skills": fixed_skills}
-            state["torch_rng"] = torch.get_rng_state()
-            save_checkpoint(
-                f"runs/{run_name}/checkpoint.pt",
-                {
-                    "args": vars(args),
-                    "run_name": run_name,
-                    "phase": "offline",
-                    "global_step": 0,
-                    "offline_step": offline_step,
-                    **state,
-                },
-            )
-    writer.close()
-
-
-def unit_skill(raw):
-    """Normalise to a unit direction; the zero vector stays zero instead of becoming NaN."""
-    return raw / raw.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-
-
-@torch.no_grad()
-def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536):
-    """Every allowed segment -> one high-level transition (s_t, tanh(unit(phi(s_t+H) - phi(s_t))), reward, mask, s_t+H)."""
-    labels = []
-    for begin in range(0, len(starts), chunk):
-        start = starts[begin : begin + chunk]
-        obs = torch.as_tensor(dataset.observations[start], device=device)
-        later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
-        labels.append(torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy())
-    rewards, masks = segment_returns(dataset, starts, horizon, gamma)
-    return dict(
-        observations=dataset.observations[starts],
-        actions=np.concatenate(labels),
-        rewards=rewards,
-        masks=masks,
-        next_observations=dataset.next_observations[starts + horizon - 1],
-    )
 
 
 if __name__ == "__main__":

@@ -155,6 +155,423 @@ FLAG_RANGES = {
 }  # fmt: skip
 
 
+# ALGO LOGIC: networks
+# [shared:networks] begin
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def flax_init_(weight, bias=None):
+    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
+    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
+    bound = (6.0 / (fan_in + fan_out)) ** 0.5
+    nn.init.uniform_(weight, -bound, bound)
+    if bias is not None:
+        nn.init.zeros_(bias)
+
+
+def mlp(in_dim, hidden_dim, num_layers, out_dim):
+    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
+    layers, dim = [], in_dim
+    for _ in range(num_layers):
+        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
+        dim = hidden_dim
+    layers.append(nn.Linear(dim, out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+    return nn.Sequential(*layers)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
+
+    def __init__(self, num_members, in_dim, out_dim):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
+        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
+        flax_init_(self.weight)
+
+    def forward(self, x, members=None):
+        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        if x.dim() == 2:  # the same input for every member
+            x = x.expand(weight.shape[0], *x.shape)
+        return torch.baddbmm(bias, x, weight)
+
+
+class EnsembleMLP(nn.Module):
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+
+    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
+
+    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
+        super().__init__()
+        dims = [in_dim] + [hidden_dim] * num_layers
+        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norm_scales = nn.ParameterList(
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.norm_biases = nn.ParameterList(
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+        )
+        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
+
+    def forward(self, x, members=None):
+        for i, linear in enumerate(self.hidden):
+            x = linear(x, members)
+            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
+                scale, bias = self.norm_scales[i], self.norm_biases[i]
+                if members is not None:
+                    scale, bias = scale[members], bias[members]
+                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
+            x = F.relu(x)
+        return self.out(x, members)
+
+
+class VectorizedQNetwork(nn.Module):
+    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
+        super().__init__()
+        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
+
+    def forward(self, obs, actions, members=None):
+        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.mean = nn.Linear(hidden_dim, action_dim)
+        self.log_std = nn.Linear(hidden_dim, action_dim)
+        for head in (self.mean, self.log_std):
+            flax_init_(head.weight.T, head.bias)
+
+    def forward(self, obs):
+        features = self.trunk(obs)
+        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs, generator=None):
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
+        pre_tanh = mean + log_std.exp() * noise
+        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
+        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
+
+    def deterministic(self, obs):
+        return torch.tanh(self(obs)[0])
+
+
+# [shared:networks] end
+
+
+# [shared:rnd] begin
+class RND(nn.Module):
+    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
+        super().__init__()
+        self.coef = coef
+        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
+        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
+
+    def error(self, obs, actions):
+        x = torch.cat([obs, actions], -1)
+        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
+
+    @torch.no_grad()
+    def bonus(self, obs, actions):
+        return self.coef * self.error(obs, actions)
+
+
+# [shared:rnd] end
+
+
+# [shared:rlpd-agent] begin
+class RLPDAgent(nn.Module):
+    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
+        super().__init__()
+        self.actor = Actor(obs_dim, action_dim, hidden_dim)
+        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
+
+    def make_optimizers(self, args):
+        # fused Adam: one kernel for all parameters instead of one per tensor
+        return {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
+            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
+        }
+
+
+def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+    with torch.no_grad():
+        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
+        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
+        if backup_entropy:
+            next_q = next_q - alpha * next_log_probs
+        target_q = batch.rewards + gamma * batch.masks * next_q
+    q = critic(batch.observations, batch.actions)
+    return (q - target_q).pow(2).mean(), q.mean()
+
+
+def actor_loss_fn(actor, critic, obs, alpha):
+    actions, log_probs = actor.sample(obs)
+    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
+    return (alpha * log_probs - q).mean(), -log_probs.mean()
+
+
+def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
+    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
+    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
+    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    critic_loss, actor_loss = loss_fns
+    alpha = log_alpha.exp().detach()
+    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+        next_actions, next_log_probs = actor.sample(batch.next_observations)
+    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
+    size = args.batch_size
+    for i in range(args.utd_ratio):
+        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
+        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
+        qf_loss, q_values = critic_loss(
+            critic,
+            critic_target,
+            minibatch,
+            next_actions[i * size : (i + 1) * size],
+            next_log_probs[i * size : (i + 1) * size],
+            members,
+            alpha,
+            args.gamma,
+            args.backup_entropy,
+        )
+        optimizers["critic"].zero_grad(set_to_none=True)
+        qf_loss.backward()
+        optimizers["critic"].step()
+        with torch.no_grad():
+            torch._foreach_lerp_(target_params, critic_params, args.tau)
+    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
+    optimizers["actor"].zero_grad(set_to_none=True)
+    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
+    optimizers["actor"].step()
+    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
+    optimizers["alpha"].zero_grad(set_to_none=True)
+    alpha_loss.backward()
+    optimizers["alpha"].step()
+    return {
+        "qf_loss": qf_loss.detach(),
+        "q_values": q_values.detach(),
+        "actor_loss": policy_loss.detach(),
+        "alpha_loss": alpha_loss.detach(),
+        "entropy": entropy.detach(),
+        "alpha": alpha,
+    }
+
+
+def compile_loss_fns(enabled):
+    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
+    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+
+
+# [shared:rlpd-agent] end
+
+
+# [shared:segments] begin
+def segment_starts(episode_ends, horizon):
+    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+
+
+@torch.no_grad()
+def run_skill(env, act, obs, skill, task, horizon, gamma, device):
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
+    sum_k gamma^k r_k of the executed steps."""
+    reward, positions = 0.0, []
+    for k in range(horizon):
+        positions.append(obs[:2])
+        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
+        obs, env_reward, terminated, truncated, info = env.step(action)
+        reward += gamma**k * training_reward(task, env_reward)
+        if terminated or truncated:
+            break
+    return obs, reward, terminated, truncated, info, k + 1, positions
+
+
+# [shared:segments] end
+
+
+# [shared:skill-vae] begin
+def lecun_normal_(weight):
+    """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
+    std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
+    nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
+
+
+class GaussianMLP(nn.Module):
+    """MLP 2 x hidden (ReLU) -> mean and log-std heads (small init, log-std clipped to [-20, 2]): the prior and decoder."""
+
+    def __init__(self, in_dim, out_dim, hidden_dim):
+        super().__init__()
+        self.trunk = nn.Sequential(*mlp(in_dim, hidden_dim, 2, 1)[:-1])
+        self.mean, self.log_std = nn.Linear(hidden_dim, out_dim), nn.Linear(hidden_dim, out_dim)
+        for head in (self.mean, self.log_std):  # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
+            flax_init_(head.weight.T, head.bias)
+            head.weight.data.mul_(0.1)
+
+    def forward(self, x):
+        features = self.trunk(x)
+        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, x, generator=None):
+        mean, log_std = self(x)
+        return mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)
+
+
+def _no_reset_and_update_gradient(grad):
+    hidden = grad.shape[0] // 3
+    return torch.cat([torch.zeros_like(grad[: 2 * hidden]), grad[2 * hidden :]])
+
+
+class SkillEncoder(nn.Module):
+    """q(z | s_0..s_H-1, a_0..a_H-1): per-step obs MLP, concat the action, 2-layer bidirectional GRU, flatten, Dense."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
+        super().__init__()
+        self.obs_mlp = nn.Sequential(*mlp(obs_dim, hidden_dim, 2, 1)[:-1])
+        self.gru = nn.GRU(hidden_dim + action_dim, hidden_dim, num_layers=2, bidirectional=True, batch_first=True)
+        self.head = nn.Linear(horizon * 2 * hidden_dim, 2 * skill_dim)
+        flax_init_(self.head.weight.T, self.head.bias)
+        for name, weight in self.gru.named_parameters():  # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
+            if name.startswith("weight_ih"):
+                for block in weight.data.chunk(3):
+                    lecun_normal_(block)
+            elif name.startswith("weight_hh"):
+                for block in weight.data.chunk(3):
+                    nn.init.orthogonal_(block)
+            else:
+                nn.init.zeros_(weight)
+                if name.startswith("bias_hh"):  # flax has no recurrent bias for the r and z gates: keep those at 0
+                    weight.register_hook(_no_reset_and_update_gradient)
+
+    def forward(self, observations, actions):
+        features = torch.cat([self.obs_mlp(observations), actions], -1)  # [B, H, hidden + action]
+        outputs, _ = self.gru(features)  # [B, H, 2 * hidden], zero initial state
+        mean, log_var = self.head(outputs.flatten(1)).chunk(2, -1)  # the second half is a log-variance
+        return mean, log_var
+
+
+class SkillVAE(nn.Module):
+    """Encoder q(z|segment), state-conditioned prior p(z|s_0) and decoder pi(a|s, z) (OPAL as in SUPE's opal.py)."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
+        super().__init__()
+        self.encoder = SkillEncoder(obs_dim, action_dim, hidden_dim, skill_dim, horizon)
+        self.prior = GaussianMLP(obs_dim, skill_dim, hidden_dim)
+        self.decoder = GaussianMLP(obs_dim + skill_dim, action_dim, hidden_dim)
+
+    def act(self, obs, skill, generator=None):
+        """A low-level action: a decoder sample clipped to [-1, 1] (also at evaluation, as the reference)."""
+        return self.decoder.sample(torch.cat([obs, skill], -1), generator).clamp(-1.0, 1.0)
+
+
+def gaussian_kl(mean_q, log_std_q, mean_p, log_std_p):
+    """KL(N(mean_q, std_q) || N(mean_p, std_p)) of diagonal Gaussians, summed over the last dim."""
+    var_q, var_p = (2 * log_std_q).exp(), (2 * log_std_p).exp()
+    return (log_std_p - log_std_q + (var_q + (mean_q - mean_p).pow(2)) / (2 * var_p) - 0.5).sum(-1)
+
+
+def vae_loss(vae, observations, actions, kl_coef):
+    """-log pi(a_t | s_t, z) averaged over (B, H) + kl_coef * KL(q(z|segment) || p(z|s_0)); z from q, reparameterised."""
+    mean_q, log_var_q = vae.encoder(observations, actions)
+    log_std_q = 0.5 * log_var_q
+    skill = mean_q + log_std_q.exp() * torch.randn_like(mean_q)
+    horizon = observations.shape[1]
+    mean_a, log_std_a = vae.decoder(torch.cat([observations, skill[:, None].expand(-1, horizon, -1)], -1))
+    log_prob = (-0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)).sum(-1)
+    recon_loss = -log_prob.mean()
+    kl_loss = gaussian_kl(mean_q, log_std_q, *vae.prior(observations[:, 0])).mean()  # trains the prior too
+    return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
+
+
+SKILL_KIND = "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
+
+
+def skill_settings(args, task, obs_dim, action_dim):
+    """What shapes the skills; a skills.pt made with other values is refused."""
+    settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
+    return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
+
+
+def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
+    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
+    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
+    optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
+    first_step = 1
+    if resume:
+        vae.load_state_dict(resume["skills"])
+        optimizer.load_state_dict(resume["skills_optimizer"])
+        torch.set_rng_state(resume["torch_rng"])  # nothing below draws random numbers before the first step
+        first_step = resume["offline_step"] + 1
+    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
+    observations = torch.as_tensor(dataset.observations)
+    actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
+    offsets, step_start = torch.arange(args.skill_horizon), time.time()
+    for offline_step in range(first_step, args.offline_steps + 1):
+        chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]
+        index = chosen[:, None] + offsets  # [batch, H]
+        loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
+            step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
+            if not np.isfinite(loss.item()):
+                fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
+            writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
+            writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
+            writer.add_scalar("offline/step_time", step_time, offline_step)
+            eta = (args.offline_steps - offline_step) * step_time / 3600
+            print(
+                f"offline step {offline_step}/{args.offline_steps}  recon {recon_loss.item():.3f}  kl {kl_loss.item():.3f}  "
+                f"{step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
+                flush=True,
+            )
+            step_start = time.time()
+        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
+            state = {
+                "skills": vae.state_dict(),
+                "skills_optimizer": optimizer.state_dict(),
+                "torch_rng": torch.get_rng_state(),
+            }
+            save_checkpoint(
+                f"runs/{run_name}/checkpoint.pt",
+                {
+                    "args": vars(args),
+                    "run_name": run_name,
+                    "phase": "offline",
+                    "global_step": 0,
+                    "offline_step": offline_step,
+                    **state,
+                },
+            )
+    writer.close()
+
+
+# [shared:skill-vae] end
+
+
+# PLUMBING: the task table, reading the data, the replay buffer, evaluation, checkpoints (shared by the scripts)
 # [shared:tasks] begin
 @dataclass(frozen=True)
 class Task:
@@ -638,236 +1055,6 @@ class ReplayBuffer:
 # [shared:replay-buffer] end
 
 
-# ALGO LOGIC: networks
-# [shared:networks] begin
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-
-
-def flax_init_(weight, bias=None):
-    """Flax's Dense default: Xavier-uniform kernel, zero bias (PyTorch's default init differs)."""
-    fan_in, fan_out = weight.shape[-2], weight.shape[-1]
-    bound = (6.0 / (fan_in + fan_out)) ** 0.5
-    nn.init.uniform_(weight, -bound, bound)
-    if bias is not None:
-        nn.init.zeros_(bias)
-
-
-def mlp(in_dim, hidden_dim, num_layers, out_dim):
-    """Linear-ReLU x num_layers, then a linear head; Flax initialisation."""
-    layers, dim = [], in_dim
-    for _ in range(num_layers):
-        layers += [nn.Linear(dim, hidden_dim), nn.ReLU()]
-        dim = hidden_dim
-    layers.append(nn.Linear(dim, out_dim))
-    for layer in layers:
-        if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
-    return nn.Sequential(*layers)
-
-
-class EnsembleLinear(nn.Module):
-    """E independent linear layers as one batched matmul: y[e] = x[e] @ W[e] + b[e]."""
-
-    def __init__(self, num_members, in_dim, out_dim):
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(num_members, in_dim, out_dim))
-        self.bias = nn.Parameter(torch.zeros(num_members, 1, out_dim))
-        flax_init_(self.weight)
-
-    def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        if x.dim() == 2:  # the same input for every member
-            x = x.expand(weight.shape[0], *x.shape)
-        return torch.baddbmm(bias, x, weight)
-
-
-class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
-
-    `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
-
-    def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
-        super().__init__()
-        dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
-        )
-        self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
-
-    def forward(self, x, members=None):
-        for i, linear in enumerate(self.hidden):
-            x = linear(x, members)
-            if len(self.norm_scales):  # flax LayerNorm: eps 1e-6, per-member affine
-                scale, bias = self.norm_scales[i], self.norm_biases[i]
-                if members is not None:
-                    scale, bias = scale[members], bias[members]
-                x = torch.addcmul(bias, F.layer_norm(x, x.shape[-1:], eps=1e-6), scale)
-            x = F.relu(x)
-        return self.out(x, members)
-
-
-class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
-        super().__init__()
-        self.net = EnsembleMLP(num_qs, obs_dim + action_dim, hidden_dim, 3, 1, layer_norm=True)
-
-    def forward(self, obs, actions, members=None):
-        return self.net(torch.cat([obs, actions], -1), members).squeeze(-1)
-
-
-class Actor(nn.Module):
-    """Tanh-squashed diagonal Gaussian with a state-dependent log-std clipped to [-20, 2]."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim):
-        super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
-        self.mean = nn.Linear(hidden_dim, action_dim)
-        self.log_std = nn.Linear(hidden_dim, action_dim)
-        for head in (self.mean, self.log_std):
-            flax_init_(head.weight.T, head.bias)
-
-    def forward(self, obs):
-        features = self.trunk(obs)
-        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
-
-    def sample(self, obs, generator=None):
-        mean, log_std = self(obs)
-        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
-        pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
-        gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
-        squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
-        return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
-
-    def deterministic(self, obs):
-        return torch.tanh(self(obs)[0])
-
-
-# [shared:networks] end
-
-
-# [shared:rnd] begin
-class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, coef):
-        super().__init__()
-        self.coef = coef
-        self.predictor = mlp(obs_dim + action_dim, hidden_dim, 3, 256)
-        self.target = mlp(obs_dim + action_dim, hidden_dim, 3, 256).requires_grad_(False)
-
-    def error(self, obs, actions):
-        x = torch.cat([obs, actions], -1)
-        return (self.predictor(x) - self.target(x)).pow(2).mean(-1)
-
-    @torch.no_grad()
-    def bonus(self, obs, actions):
-        return self.coef * self.error(obs, actions)
-
-
-# [shared:rnd] end
-
-
-# [shared:rlpd-agent] begin
-class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
-        super().__init__()
-        self.actor = Actor(obs_dim, action_dim, hidden_dim)
-        self.critic = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target = VectorizedQNetwork(obs_dim, action_dim, hidden_dim, num_qs)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(init_temperature))))
-
-    def make_optimizers(self, args):
-        # fused Adam: one kernel for all parameters instead of one per tensor
-        return {
-            "actor": torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True),
-            "critic": torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True),
-            "alpha": torch.optim.Adam([self.log_alpha], lr=args.alpha_lr),
-        }
-
-
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
-    with torch.no_grad():
-        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
-        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
-        if backup_entropy:
-            next_q = next_q - alpha * next_log_probs
-        target_q = batch.rewards + gamma * batch.masks * next_q
-    q = critic(batch.observations, batch.actions)
-    return (q - target_q).pow(2).mean(), q.mean()
-
-
-def actor_loss_fn(actor, critic, obs, alpha):
-    actions, log_probs = actor.sample(obs)
-    q = critic(obs, actions).mean(0)  # the mean over all critics, not the min
-    return (alpha * log_probs - q).mean(), -log_probs.mean()
-
-
-def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
-    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
-    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
-    critic_loss, actor_loss = loss_fns
-    alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
-        next_actions, next_log_probs = actor.sample(batch.next_observations)
-    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
-    size = args.batch_size
-    for i in range(args.utd_ratio):
-        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
-        members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
-        qf_loss, q_values = critic_loss(
-            critic,
-            critic_target,
-            minibatch,
-            next_actions[i * size : (i + 1) * size],
-            next_log_probs[i * size : (i + 1) * size],
-            members,
-            alpha,
-            args.gamma,
-            args.backup_entropy,
-        )
-        optimizers["critic"].zero_grad(set_to_none=True)
-        qf_loss.backward()
-        optimizers["critic"].step()
-        with torch.no_grad():
-            torch._foreach_lerp_(target_params, critic_params, args.tau)
-    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
-    optimizers["actor"].zero_grad(set_to_none=True)
-    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
-    optimizers["actor"].step()
-    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
-    optimizers["alpha"].zero_grad(set_to_none=True)
-    alpha_loss.backward()
-    optimizers["alpha"].step()
-    return {
-        "qf_loss": qf_loss.detach(),
-        "q_values": q_values.detach(),
-        "actor_loss": policy_loss.detach(),
-        "alpha_loss": alpha_loss.detach(),
-        "entropy": entropy.detach(),
-        "alpha": alpha,
-    }
-
-
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
-
-
-# [shared:rlpd-agent] end
-
-
 # [shared:evaluate] begin
 @torch.no_grad()
 def evaluate(task, env, policy, num_episodes, seed):
@@ -990,192 +1177,6 @@ def load_skills(path, skills, expected):
 
 
 # [shared:skills-file] end
-
-
-# [shared:segments] begin
-def segment_starts(episode_ends, horizon):
-    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
-    ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
-
-
-@torch.no_grad()
-def run_skill(env, act, obs, skill, task, horizon, gamma, device):
-    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
-    sum_k gamma^k r_k of the executed steps."""
-    reward, positions = 0.0, []
-    for k in range(horizon):
-        positions.append(obs[:2])
-        action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
-        obs, env_reward, terminated, truncated, info = env.step(action)
-        reward += gamma**k * training_reward(task, env_reward)
-        if terminated or truncated:
-            break
-    return obs, reward, terminated, truncated, info, k + 1, positions
-
-
-# [shared:segments] end
-
-
-# [shared:skill-vae] begin
-def lecun_normal_(weight):
-    """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
-    std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
-    nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
-
-
-class GaussianMLP(nn.Module):
-    """MLP 2 x hidden (ReLU) -> mean and log-std heads (small init, log-std clipped to [-20, 2]): the prior and decoder."""
-
-    def __init__(self, in_dim, out_dim, hidden_dim):
-        super().__init__()
-        self.trunk = nn.Sequential(*mlp(in_dim, hidden_dim, 2, 1)[:-1])
-        self.mean, self.log_std = nn.Linear(hidden_dim, out_dim), nn.Linear(hidden_dim, out_dim)
-        for head in (self.mean, self.log_std):  # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
-            flax_init_(head.weight.T, head.bias)
-            head.weight.data.mul_(0.1)
-
-    def forward(self, x):
-        features = self.trunk(x)
-        return self.mean(features), self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
-
-    def sample(self, x, generator=None):
-        mean, log_std = self(x)
-        return mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)
-
-
-def _no_reset_and_update_gradient(grad):
-    hidden = grad.shape[0] // 3
-    return torch.cat([torch.zeros_like(grad[: 2 * hidden]), grad[2 * hidden :]])
-
-
-class SkillEncoder(nn.Module):
-    """q(z | s_0..s_H-1, a_0..a_H-1): per-step obs MLP, concat the action, 2-layer bidirectional GRU, flatten, Dense."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
-        super().__init__()
-        self.obs_mlp = nn.Sequential(*mlp(obs_dim, hidden_dim, 2, 1)[:-1])
-        self.gru = nn.GRU(hidden_dim + action_dim, hidden_dim, num_layers=2, bidirectional=True, batch_first=True)
-        self.head = nn.Linear(horizon * 2 * hidden_dim, 2 * skill_dim)
-        flax_init_(self.head.weight.T, self.head.bias)
-        for name, weight in self.gru.named_parameters():  # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
-            if name.startswith("weight_ih"):
-                for block in weight.data.chunk(3):
-                    lecun_normal_(block)
-            elif name.startswith("weight_hh"):
-                for block in weight.data.chunk(3):
-                    nn.init.orthogonal_(block)
-            else:
-                nn.init.zeros_(weight)
-                if name.startswith("bias_hh"):  # flax has no recurrent bias for the r and z gates: keep those at 0
-                    weight.register_hook(_no_reset_and_update_gradient)
-
-    def forward(self, observations, actions):
-        features = torch.cat([self.obs_mlp(observations), actions], -1)  # [B, H, hidden + action]
-        outputs, _ = self.gru(features)  # [B, H, 2 * hidden], zero initial state
-        mean, log_var = self.head(outputs.flatten(1)).chunk(2, -1)  # the second half is a log-variance
-        return mean, log_var
-
-
-class SkillVAE(nn.Module):
-    """Encoder q(z|segment), state-conditioned prior p(z|s_0) and decoder pi(a|s, z) (OPAL as in SUPE's opal.py)."""
-
-    def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
-        super().__init__()
-        self.encoder = SkillEncoder(obs_dim, action_dim, hidden_dim, skill_dim, horizon)
-        self.prior = GaussianMLP(obs_dim, skill_dim, hidden_dim)
-        self.decoder = GaussianMLP(obs_dim + skill_dim, action_dim, hidden_dim)
-
-    def act(self, obs, skill, generator=None):
-        """A low-level action: a decoder sample clipped to [-1, 1] (also at evaluation, as the reference)."""
-        return self.decoder.sample(torch.cat([obs, skill], -1), generator).clamp(-1.0, 1.0)
-
-
-def gaussian_kl(mean_q, log_std_q, mean_p, log_std_p):
-    """KL(N(mean_q, std_q) || N(mean_p, std_p)) of diagonal Gaussians, summed over the last dim."""
-    var_q, var_p = (2 * log_std_q).exp(), (2 * log_std_p).exp()
-    return (log_std_p - log_std_q + (var_q + (mean_q - mean_p).pow(2)) / (2 * var_p) - 0.5).sum(-1)
-
-
-def vae_loss(vae, observations, actions, kl_coef):
-    """-log pi(a_t | s_t, z) averaged over (B, H) + kl_coef * KL(q(z|segment) || p(z|s_0)); z from q, reparameterised."""
-    mean_q, log_var_q = vae.encoder(observations, actions)
-    log_std_q = 0.5 * log_var_q
-    skill = mean_q + log_std_q.exp() * torch.randn_like(mean_q)
-    horizon = observations.shape[1]
-    mean_a, log_std_a = vae.decoder(torch.cat([observations, skill[:, None].expand(-1, horizon, -1)], -1))
-    log_prob = (-0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)).sum(-1)
-    recon_loss = -log_prob.mean()
-    kl_loss = gaussian_kl(mean_q, log_std_q, *vae.prior(observations[:, 0])).mean()  # trains the prior too
-    return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
-
-
-SKILL_KIND = "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
-
-
-def skill_settings(args, task, obs_dim, action_dim):
-    """What shapes the skills; a skills.pt made with other values is refused."""
-    settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
-    return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
-
-
-def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
-    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
-    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
-    optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
-    first_step = 1
-    if resume:
-        vae.load_state_dict(resume["skills"])
-        optimizer.load_state_dict(resume["skills_optimizer"])
-        torch.set_rng_state(resume["torch_rng"])  # nothing below draws random numbers before the first step
-        first_step = resume["offline_step"] + 1
-    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
-    observations = torch.as_tensor(dataset.observations)
-    actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
-    offsets, step_start = torch.arange(args.skill_horizon), time.time()
-    for offline_step in range(first_step, args.offline_steps + 1):
-        chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]
-        index = chosen[:, None] + offsets  # [batch, H]
-        loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
-            if not np.isfinite(loss.item()):
-                fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
-            writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
-            writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
-            writer.add_scalar("offline/step_time", step_time, offline_step)
-            eta = (args.offline_steps - offline_step) * step_time / 3600
-            print(
-                f"offline step {offline_step}/{args.offline_steps}  recon {recon_loss.item():.3f}  kl {kl_loss.item():.3f}  "
-                f"{step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
-                flush=True,
-            )
-            step_start = time.time()
-        if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
-            state = {
-                "skills": vae.state_dict(),
-                "skills_optimizer": optimizer.state_dict(),
-                "torch_rng": torch.get_rng_state(),
-            }
-            save_checkpoint(
-                f"runs/{run_name}/checkpoint.pt",
-                {
-                    "args": vars(args),
-                    "run_name": run_name,
-                    "phase": "offline",
-                    "global_step": 0,
-                    "offline_step": offline_step,
-                    **state,
-                },
-            )
-    writer.close()
-
-
-# [shared:skill-vae] end
 
 
 if __name__ == "__main__":
