@@ -140,6 +140,13 @@ def execute(run, threads_per_run=1):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    lowest = {"workers": 1, "threads_per_run": 1, "checkpoint_frequency": 0, "slurm_timeout_min": 1,
+              "slurm_cpus_per_task": 1, "slurm_gpus_per_task": 0, "slurm_parallelism": 1}  # fmt: skip
+    for name, low in lowest.items():
+        flag, value = "--" + name.replace("_", "-"), getattr(args, name)
+        if value < low:
+            print(f"error: {flag} {value} must be >= {low}", file=sys.stderr)
+            sys.exit(2)
     runs = expand(args)
     changed = [run.folder for run in runs if run.changed()]
     if changed:

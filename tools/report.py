@@ -402,6 +402,9 @@ def report_sweep(args, rng):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    if args.bootstrap < 1:
+        print(f"error: --bootstrap {args.bootstrap} must be >= 1 (resamples of every bootstrap)", file=sys.stderr)
+        sys.exit(2)
     command = shlex.join(["python", *sys.argv])
     if args.summary:
         rows = read_summary(args.summary)
