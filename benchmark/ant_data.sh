@@ -5,7 +5,7 @@
 # Minari dataset local/antmaze/medium-diverse-d4rl-ant-v0 under $MINARI_DATASETS_PATH (default runs/datasets).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-runs/datasets}
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$PWD/runs/datasets}
 if [ ! -f runs/ant_expert/actor.pt ]; then
     resume=$([ -f runs/ant_expert/checkpoint.pt ] && echo --resume || true)
     python tools/train_ant_expert.py --out-dir runs/ant_expert $resume

@@ -208,3 +208,16 @@ def test_a_run_killed_after_its_checkpoint_resumes_to_the_same_history(datasets,
     resumed = run_script("explore_baseline.py", *args, "--resume", run_dir / "checkpoint.pt", cwd=cwd)
     assert "resumed" in resumed.stdout
     assert {tag: v for tag, v in read_scalars(run_dir).items() if tag not in TIMING_TAGS} == expected
+
+
+def test_the_dataset_generator_writes_under_a_relative_datasets_path(tmp_path):
+    # minari 0.5.4 doubles a relative MINARI_DATASETS_PATH when it writes the data file, after the whole collection
+    result = subprocess.run(
+        [sys.executable, str(REPO / "tools/make_maze_dataset.py"), "--env", "pointmaze-umaze-v2", "--num-steps", "200"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "MINARI_DATASETS_PATH": "relative/datasets"},
+    )
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "relative/datasets/local/pointmaze/umaze-planner-v0/data/main_data.hdf5").exists()

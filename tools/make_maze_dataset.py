@@ -321,7 +321,8 @@ if __name__ == "__main__":
     else:
         args.action_noise = 0.5 if args.action_noise is None else args.action_noise
         dataset_id = args.dataset_id or f"local/{task.domain}/{maze}-planner-v0"
-    root = os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
+    root = os.path.abspath(os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets")))
+    os.environ["MINARI_DATASETS_PATH"] = root  # minari 0.5.4 doubles a relative root when it writes the data file
     try:  # before minutes of collection, not after
         os.makedirs(root, exist_ok=True)
         tempfile.TemporaryFile(dir=root).close()
