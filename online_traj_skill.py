@@ -717,13 +717,14 @@ class D4RLAntMaze(MujocoEnv):
                 if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks
                     block = dict(type="box", pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall")
                     ElementTree.SubElement(tree.find(".//worldbody"), "geom", contype="1", conaffinity="1", **block)
-        xml_path = os.path.join(tempfile.mkdtemp(prefix="d4rl_antmaze_"), "ant_maze.xml")
-        tree.write(xml_path)
         cells = {cell: np.array([4.0 * j - 4, 4.0 * i - 4]) for i, row in enumerate(maze_map) for j, cell in enumerate(row)}
         self.start_xy, self.goal_cell_xy, self.continuing = cells.get("r", np.zeros(2)), cells.get("g"), continuing
         self.goal = self.goal_cell_xy
         space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
-        MujocoEnv.__init__(self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode)
+        with tempfile.TemporaryDirectory() as folder:  # MuJoCo reads the file once, to compile the model
+            xml_path = os.path.join(folder, "ant_maze.xml")
+            tree.write(xml_path)
+            MujocoEnv.__init__(self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode)
 
     def step(self, action):
         self.do_simulation(action, self.frame_skip)

@@ -184,9 +184,25 @@ def make_eval_env_spec(task):
     ).spec
 
 
-def collect(args, task):
-    import minari.data_collector.episode_buffer as episode_buffer
+def episode_buffer(index, seed, observations, actions, rewards, infos):
+    """One Minari episode of D4RL antmaze's structure: no terminal, truncated at its last step."""
+    from minari.data_collector.episode_buffer import EpisodeBuffer
 
+    steps = len(actions)
+    truncations = [False] * (steps - 1) + [True]
+    return EpisodeBuffer(id=index, seed=seed, observations=observations, actions=actions, rewards=rewards,
+                         terminations=[False] * steps, truncations=truncations, infos=infos)  # fmt: skip
+
+
+def print_progress(args, index, num_episodes, start, goals_reached):
+    """About 20 lines over the collection."""
+    if (index + 1) % max(1, num_episodes // 20) == 0 or index == num_episodes - 1:
+        done_steps = min((index + 1) * args.episode_length, args.num_steps)
+        elapsed = time.time() - start
+        print(f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals")
+
+
+def collect(args, task):
     env = make_collection_env(task, args.episode_length)
     planner = WaypointPlanner(task.maze_map, scale=env.unwrapped.maze.maze_size_scaling)  # AntMaze: 4 m cells
     controller = PointController(args.kp, args.kd)
@@ -215,31 +231,13 @@ def collect(args, task):
             for key, value in obs.items():
                 observations[key][t + 1] = value
         infos["goal"][steps] = env.unwrapped.goal
-        truncations = np.zeros(steps, dtype=bool)
-        truncations[-1] = True
-        episodes.append(
-            episode_buffer.EpisodeBuffer(
-                id=index,
-                seed=args.seed * 1_000_003 + index,
-                observations=observations,
-                actions=actions,
-                rewards=list(rewards),
-                terminations=[False] * steps,
-                truncations=list(truncations),
-                infos=infos,
-            )
-        )
-        done_steps = index * args.episode_length + steps
-        if (index + 1) % max(1, num_episodes // 20) == 0 or index == num_episodes - 1:
-            elapsed = time.time() - start
-            print(f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals")
+        episodes.append(episode_buffer(index, args.seed * 1_000_003 + index, observations, actions, list(rewards), infos))
+        print_progress(args, index, num_episodes, start, goals_reached)
     return env, episodes
 
 
 def collect_ant(args, task):
     """D4RL-ant episodes: random start cell, goals from the goal cells, each replaced once reached (within 0.5 m)."""
-    import minari.data_collector.episode_buffer as episode_buffer
-
     env = make_collection_env(task, args.episode_length)
     unwrapped = env.unwrapped
     planner = WaypointPlanner(task.maze_map, scale=4.0, d4rl_frame=True)
@@ -277,24 +275,12 @@ def collect_ant(args, task):
         infos["goal"][steps] = unwrapped.goal
         ended_fallen, ended_flipped = ant_state(env)
         fallen, flipped = fallen + ended_fallen, flipped + ended_flipped
-        truncations = np.zeros(steps, dtype=bool)
-        truncations[-1] = True
         episodes.append(
-            episode_buffer.EpisodeBuffer(
-                id=index,
-                seed=args.seed * 1_000_003 + index,
-                observations=observations,
-                actions=actions,
-                rewards=list(infos["success"][1:].astype(float)),
-                terminations=[False] * steps,
-                truncations=list(truncations),
-                infos=infos,
+            episode_buffer(
+                index, args.seed * 1_000_003 + index, observations, actions, list(infos["success"][1:].astype(float)), infos
             )
         )
-        done_steps = index * args.episode_length + steps
-        if (index + 1) % max(1, num_episodes // 20) == 0 or index == num_episodes - 1:
-            elapsed = time.time() - start
-            print(f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals")
+        print_progress(args, index, num_episodes, start, goals_reached)
     summary = (
         f"{len(visited & set(free_cells))}/{len(free_cells)} free cells visited, {goals_reached:,} goals reached "
         f"({goals_reached / num_episodes:.1f} per episode), episodes ending fallen {fallen / num_episodes:.1%}, "
