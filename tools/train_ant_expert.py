@@ -4,8 +4,11 @@ This follows how OGBench made its antmaze datasets (data_gen_scripts/main_sac.py
 the D4RL-physics ant (OGBench's online ant: timestep 0.02, gear 30, dt 0.1), rewarded by the displacement of the torso
 along a commanded unit direction z in the plane, z resampled every 100 steps and appended to the 27-dim body state
 (the ant's own xy is not observed). Episodes last 1000 steps and end early when the torso leaves the healthy height
-range [0.2, 1.0]. OGBench's recipe: 400k env steps, one update per step after 10k random steps, 256x256 GELU networks,
-lr 1e-4, batch 256, gamma 0.99, tau 0.005, target entropy -0.5 * dim(A), min of two critics.
+range [0.2, 1.0]. One deviation from OGBench: an episode also ends when the torso turns upside down, so SAC learns
+that a flip costs all future reward (an ant on its back never rights itself; an expert trained without this ended 17 %
+of its 1000-step maze episodes on its back). OGBench's recipe: 400k env steps, one update per step after 10k random
+steps, 256x256 GELU networks, lr 1e-4, batch 256, gamma 0.99, tau 0.005, target entropy -0.5 * dim(A), min of two
+critics.
 
 The maze data generator (`tools/make_maze_dataset.py`) then steers it: z points from the ant to the next BFS waypoint.
 
@@ -32,7 +35,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 CHECKPOINT_KIND = "ant_expert_sac"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
 
 @dataclass
@@ -61,6 +64,8 @@ class Args:
     """the target entropy is -scale * dim(A)"""
     direction_interval: int = 100
     """steps between two commanded directions"""
+    end_when_flipped: bool = True
+    """end an episode (as a failure) when the torso turns upside down; OGBench only ends it on the torso's height"""
     episode_length: int = 1000
     """steps per episode (an episode ends earlier if the ant falls)"""
     checkpoint_frequency: int = 20_000
@@ -104,9 +109,10 @@ def check_args(args):
 class DirectionalAnt(gym.Wrapper):
     """Observation = body state (27) ++ unit direction z (2); reward = torso displacement along z per step."""
 
-    def __init__(self, env, interval, seed):
+    def __init__(self, env, interval, seed, end_when_flipped):
         super().__init__(env)
         self.interval = interval
+        self.end_when_flipped = end_when_flipped
         self.rng = np.random.default_rng(seed)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.observation_space.shape[0] + 2,), np.float64)
 
@@ -126,7 +132,9 @@ class DirectionalAnt(gym.Wrapper):
         displacement = self.unwrapped.data.qpos[:2] - xy_before
         reward = float(displacement @ self.direction)
         info["speed_along_direction"] = reward / self.unwrapped.dt
+        info["fell"] = terminated  # the torso left the healthy height range
         info["flipped"] = upside_down(self.unwrapped.data)
+        terminated = terminated or (self.end_when_flipped and info["flipped"])
         self.steps += 1
         if self.steps % self.interval == 0:
             self.new_direction()
@@ -138,11 +146,11 @@ def upside_down(data):
     return bool(data.xmat[1, 8] < 0)
 
 
-def make_ant(episode_length, direction_interval, seed):
+def make_ant(episode_length, direction_interval, seed, end_when_flipped=True):
     import ogbench.online_locomotion  # noqa: F401  (registers online-ant-v0, the D4RL-physics ant)
 
     env = gym.make("online-ant-v0", max_episode_steps=episode_length)
-    return DirectionalAnt(env, direction_interval, seed)
+    return DirectionalAnt(env, direction_interval, seed, end_when_flipped)
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -266,20 +274,23 @@ class ReplayBuffer:
 
 
 def evaluate(actor, args, action_noise, seed):
-    """Mean speed along the commanded direction (m/s) and the fractions of episodes that fell or flipped."""
-    env = make_ant(args.episode_length, args.direction_interval, seed)
+    """Mean speed along the commanded direction (m/s) and the fractions of episodes that fell or flipped.
+
+    Evaluation episodes always run to their end or a fall, so a flip is counted, never hidden by an early end."""
+    env = make_ant(args.episode_length, args.direction_interval, seed, end_when_flipped=False)
     noise_rng = np.random.default_rng(seed)
     speeds, fallen, flipped = [], 0, 0
     for episode in range(args.eval_episodes):
         obs, _ = env.reset(seed=seed + episode)
-        ever_flipped, done = False, False
+        ever_flipped, fell, done = False, False, False
         while not done:
             action = actor.act(obs) + noise_rng.normal(0, action_noise, env.action_space.shape) * (action_noise > 0)
             obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
             speeds.append(info["speed_along_direction"])
             ever_flipped |= info["flipped"]
+            fell = info["fell"]
             done = terminated or truncated
-        fallen += terminated
+        fallen += fell
         flipped += ever_flipped
     return float(np.mean(speeds)), fallen / args.eval_episodes, flipped / args.eval_episodes
 
@@ -362,7 +373,7 @@ if __name__ == "__main__":
 
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1)
+    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1, args.end_when_flipped)
     env.action_space.seed(args.seed + 2)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     agent = SAC(obs_dim, action_dim, args)
@@ -421,15 +432,16 @@ if __name__ == "__main__":
             for name, value in [("speed", noisy_speed), ("fallen", noisy_fallen), ("flipped", noisy_flipped)]:
                 writer.add_scalar(f"eval_noisy/{name}", value, step)
             print(
-                f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; "
-                f"with noise {args.eval_action_noise}: {noisy_speed:.2f} m/s, fallen {noisy_fallen:.0%}",
+                f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; with noise "
+                f"{args.eval_action_noise}: {noisy_speed:.2f} m/s, fallen {noisy_fallen:.0%}, flipped {noisy_flipped:.0%}",
                 flush=True,
             )
 
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", episode_return, step)
             writer.add_scalar("charts/episodic_length", episode_length, step)
-            writer.add_scalar("charts/fallen", float(terminated), step)
+            writer.add_scalar("charts/fallen", float(info["fell"]), step)
+            writer.add_scalar("charts/flipped", float(info["flipped"]), step)
             episode += 1
             episode_return, episode_length = 0.0, 0
             if step >= next_checkpoint and step < args.total_timesteps:
