@@ -83,3 +83,29 @@ def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(da
     missing = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--expert", tmp_path / "none.pt",
                          cwd=tmp_path, check=False)  # fmt: skip
     assert missing.returncode == 2 and "train it with tools/train_ant_expert.py" in missing.stderr
+
+
+def test_a_flip_ends_a_training_episode_as_a_failure_but_not_an_evaluation():
+    trainer = import_script("tools/train_ant_expert")
+    for end_when_flipped in (True, False):
+        env = trainer.make_ant(episode_length=50, direction_interval=10, seed=0, end_when_flipped=end_when_flipped)
+        env.reset(seed=0)
+        unwrapped = env.unwrapped
+        qpos = unwrapped.data.qpos.copy()
+        qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # half a turn about x: on its back, at a healthy height
+        unwrapped.set_state(qpos, np.zeros_like(unwrapped.data.qvel))
+        _, _, terminated, _, info = env.step(np.zeros(8))
+        assert info["flipped"] and not info["fell"]
+        assert terminated == end_when_flipped
+
+
+def test_the_expert_check_reports_the_generators_own_episodes(tmp_path):
+    trainer = import_script("tools/train_ant_expert")
+    torch.manual_seed(0)
+    expert = tmp_path / "actor.pt"
+    trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
+    out = tmp_path / "check.md"
+    run_script("tools/check_ant_expert.py", "--expert", expert, "--episodes", 1, "--out", out, cwd=tmp_path)
+    rows = out.read_text().splitlines()[4:]
+    assert [row.split(" | ")[1] for row in rows] == ["0.0"] * 3 + ["0.2"] * 3
+    assert all("free cells visited" in row and "flipped" in row for row in rows if "maze" in row)

@@ -4,10 +4,10 @@
     python tools/check_ant_expert.py --expert assets/ant_expert.pt --out docs/benchmarks/ant_expert.md
 
 Walking: 1000-step episodes of the free D4RL ant with a new random direction every 100 steps (the training task).
-Mazes: 1000-step episodes of the D4RL ant from a random free cell to a random free cell (the start's own cell
-excluded), steered as tools/make_maze_dataset.py steers it; an episode counts as reached when the ant comes within 0.5 m
-of its goal. The data made with this expert should have under 10 % of episodes fallen or flipped and reach at least
-80 % of medium-maze goals at the dataset's noise (0.2).
+Mazes: exactly the episodes tools/make_maze_dataset.py collects (diverse goals): 1000 steps of the D4RL ant from a
+random free cell, BFS waypoints to a random goal, a new goal each time the ant comes within 0.5 m of one. The data made with
+this expert should have under 10 % of episodes ending fallen or flipped, and reach the first goal in at least 80 % of
+medium-maze episodes, at the dataset's noise (0.2).
 """
 
 import os
@@ -15,7 +15,6 @@ import sys
 from dataclasses import dataclass
 from typing import Optional
 
-import numpy as np
 import torch
 import tyro
 
@@ -44,32 +43,11 @@ def walking(actor, args, noise):
     return trainer.evaluate(actor, settings, noise, seed=args.seed)
 
 
-def maze_goal_rate(controller, env_name, args, noise):
-    """The fraction of episodes whose goal is reached, and the fractions that end fallen or flipped."""
-    task = generator.TASKS[env_name]
-    env = generator.make_collection_env(task, 1000)
-    planner = generator.WaypointPlanner(task.maze_map, scale=4.0, d4rl_frame=True)
-    free_cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
-    rng = np.random.default_rng(args.seed)
-    reached = fallen = flipped = 0
-    for episode in range(args.episodes):
-        start, goal = (free_cells[k] for k in rng.choice(len(free_cells), 2, replace=False))
-        env.reset(seed=args.seed + episode)
-        unwrapped = env.unwrapped
-        qpos = unwrapped.data.qpos.copy()
-        qpos[:2] += planner.centre_of(start)
-        unwrapped.set_state(qpos, unwrapped.data.qvel.copy())
-        unwrapped.goal = planner.centre_of(goal) + rng.uniform(0, 1, 2) + rng.uniform(0, 0.5, 2)
-        obs = np.concatenate([unwrapped.data.qpos, unwrapped.data.qvel])
-        for _ in range(1000):
-            action = controller.act(obs, planner.waypoint(obs[:2], unwrapped.goal))
-            obs, _, _, _, info = env.step(np.clip(action + noise * rng.standard_normal(8), -1, 1))
-            if info["success"]:
-                reached += 1
-                break
-        ended_fallen, ended_flipped = generator.ant_state(env)
-        fallen, flipped = fallen + ended_fallen, flipped + ended_flipped
-    return reached / args.episodes, fallen / args.episodes, flipped / args.episodes
+def maze_quality(env_name, args, noise):
+    """What --episodes 1000-step episodes of tools/make_maze_dataset.py's own collection would hold."""
+    steps = args.episodes * 1000
+    settings = generator.Args(env=env_name, num_steps=steps, action_noise=noise, expert=args.expert, seed=args.seed)
+    return generator.collect_ant(settings, generator.TASKS[env_name], progress=False)[2]
 
 
 if __name__ == "__main__":
@@ -81,12 +59,11 @@ if __name__ == "__main__":
     lines = ["| check | noise | result |", "|-|-|-|"]
     for noise in (0.0, args.noise):
         speed, fallen, flipped = walking(controller.actor, args, noise)
-        lines.append(f"| walking along a commanded direction (new every 100 steps) | {noise} | {speed:.2f} m/s; episodes "
-                     f"ended early (torso left [0.2, 1] m) {fallen:.0%}, ever flipped {flipped:.0%} |")  # fmt: skip
+        walked = f"{speed:.2f} m/s; episodes ended early (torso left [0.2, 1] m) {fallen:.0%}, ever flipped {flipped:.0%}"
+        lines.append(f"| walking along a commanded direction (new every 100 steps) | {noise} | {walked} |")
         for maze in ("antmaze-medium-diverse-v2", "antmaze-large-diverse-v2"):
-            rate, fallen, flipped = maze_goal_rate(controller, maze, args, noise)
-            lines.append(f"| {maze.split('-')[1]} maze, random start and goal cells, BFS waypoints | {noise} | goals "
-                         f"reached {rate:.0%}; episodes ending fallen {fallen:.0%}, flipped {flipped:.0%} |")  # fmt: skip
+            summary = generator.quality_summary(maze_quality(maze, args, noise))
+            lines.append(f"| {maze.split('-')[1]} maze, the data generator's episodes (diverse goals) | {noise} | {summary} |")
         print("\n".join(lines[-3:]), flush=True)
     table = "\n".join(lines)
     if args.out:

@@ -236,7 +236,7 @@ def collect(args, task):
     return env, episodes
 
 
-def collect_ant(args, task):
+def collect_ant(args, task, progress=True):
     """D4RL-ant episodes: random start cell, goals from the goal cells, each replaced once reached (within 0.5 m)."""
     env = make_collection_env(task, args.episode_length)
     unwrapped = env.unwrapped
@@ -251,9 +251,10 @@ def collect_ant(args, task):
         return planner.centre_of(cell) + rng.uniform(0, 1, 2) + rng.uniform(0, 0.5, 2)
 
     num_episodes = -(-args.num_steps // args.episode_length)
-    episodes, start, goals_reached, fallen, flipped, visited = [], time.time(), 0, 0, 0, set()
+    episodes, start, goals_reached, first_goals, fallen, flipped, visited = [], time.time(), 0, 0, 0, 0, set()
     for index in range(num_episodes):
         steps = min(args.episode_length, args.num_steps - index * args.episode_length)
+        goals_before = goals_reached
         env.reset(seed=args.seed * 1_000_003 + index)
         qpos = unwrapped.data.qpos.copy()  # D4RL's reset noise, moved to a random free cell
         qpos[:2] += planner.centre_of(free_cells[rng.integers(len(free_cells))])
@@ -275,18 +276,28 @@ def collect_ant(args, task):
         infos["goal"][steps] = unwrapped.goal
         ended_fallen, ended_flipped = ant_state(env)
         fallen, flipped = fallen + ended_fallen, flipped + ended_flipped
+        first_goals += goals_reached > goals_before
         episodes.append(
             episode_buffer(
                 index, args.seed * 1_000_003 + index, observations, actions, list(infos["success"][1:].astype(float)), infos
             )
         )
-        print_progress(args, index, num_episodes, start, goals_reached)
-    summary = (
-        f"{len(visited & set(free_cells))}/{len(free_cells)} free cells visited, {goals_reached:,} goals reached "
-        f"({goals_reached / num_episodes:.1f} per episode), episodes ending fallen {fallen / num_episodes:.1%}, "
-        f"flipped {flipped / num_episodes:.1%}"
+        if progress:
+            print_progress(args, index, num_episodes, start, goals_reached)
+    cells_visited = len(visited & set(free_cells))
+    quality = dict(episodes=num_episodes, cells_visited=cells_visited, free_cells=len(free_cells), fallen=fallen)
+    quality.update(goals_reached=goals_reached, first_goals=first_goals, flipped=flipped)
+    return env, episodes, quality
+
+
+def quality_summary(quality):
+    """One line: cells visited, goals reached, and how many episodes ended fallen or on the ant's back."""
+    episodes = quality["episodes"]
+    return (
+        f"{quality['cells_visited']}/{quality['free_cells']} free cells visited, {quality['goals_reached']:,} goals reached "
+        f"({quality['goals_reached'] / episodes:.1f} per episode; the first goal in {quality['first_goals'] / episodes:.0%} "
+        f"of episodes), episodes ending fallen {quality['fallen'] / episodes:.1%}, flipped {quality['flipped'] / episodes:.1%}"
     )
-    return env, episodes, summary
 
 
 if __name__ == "__main__":
@@ -324,7 +335,8 @@ if __name__ == "__main__":
             fail(f"{dataset_id} exists under {root}; pass --overwrite to replace it")
         minari.delete_dataset(dataset_id)
     if task.domain == "antmaze":  # the D4RL ant's env is not registered: the dataset carries its spaces instead
-        env, episodes, summary = collect_ant(args, task)
+        env, episodes, quality = collect_ant(args, task)
+        summary = quality_summary(quality)
         spaces = dict(observation_space=env.observation_space, action_space=env.action_space)
         algorithm = f"BFS waypoint planner + directional SAC ant expert ({args.expert}), D4RL ant and frame"
     else:
