@@ -292,6 +292,12 @@ class RewardModel(nn.Module):
         reward, mask_logit = self(obs, actions)
         return reward, torch.sigmoid(mask_logit)
 
+    @torch.no_grad()
+    def mask(self, obs, actions):
+        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member runs."""
+        mask_member = torch.ones(1, dtype=torch.long, device=obs.device)
+        return torch.sigmoid(self.net(torch.cat([obs, actions], -1), mask_member)[0, :, 0])
+
 
 def update_reward_model(reward_model, optimizer, online, num_slices):
     """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
@@ -408,9 +414,11 @@ def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, us
     mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
     if relabel_type == "gt":
         rewards, masks = offline.rewards, offline.masks
+    elif relabel_type == "min":
+        rewards = torch.full_like(offline.rewards, min_reward)
+        masks = reward_model.mask(offline.observations, offline.actions)
     else:
-        predicted_reward, masks = reward_model.predict(offline.observations, offline.actions)
-        rewards = torch.full_like(offline.rewards, min_reward) if relabel_type == "min" else predicted_reward
+        rewards, masks = reward_model.predict(offline.observations, offline.actions)
     if use_rnd:
         rewards = rewards + rnd.bonus(offline.observations, offline.actions)
     return offline._replace(rewards=rewards, masks=masks)
