@@ -73,8 +73,9 @@ class Args:
     """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
-    compile: bool = False
-    """torch.compile the update (opt-in: ~1 min of compilation on CPU, faster afterwards)"""
+    compile: Literal["auto", "yes", "no"] = "auto"
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then ~20 % faster updates); auto: compile
+    when the run makes at least 10,000 update calls, enough to repay the compilation"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
     """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end
@@ -377,9 +378,13 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     }
 
 
-def compile_loss_fns(enabled):
-    """torch.compile the two loss functions (opt-in): fuses the elementwise work around the GEMMs."""
-    return (torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)) if enabled else (critic_loss_fn, actor_loss_fn)
+def compile_loss_fns(setting, update_calls):
+    """The two loss functions, torch.compiled (`--compile`: yes, no, or auto when the run is long enough to repay the
+    compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
+    if setting == "no" or (setting == "auto" and update_calls < 10_000):
+        return critic_loss_fn, actor_loss_fn
+    print("the losses are compiled at the first update (about a minute the first time; --compile no runs eager)")
+    return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
 # [shared:rlpd-agent] end
@@ -1271,7 +1276,8 @@ if __name__ == "__main__":
         **agent.make_optimizers(args),
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
     }
-    loss_fns = compile_loss_fns(args.compile)
+    update_calls = (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
+    loss_fns = compile_loss_fns(args.compile, update_calls)
     free_cells = (
         [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
     )

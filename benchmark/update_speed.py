@@ -118,12 +118,12 @@ if __name__ == "__main__":
     batches = [random_batch(rows, args.obs_dim, args.action_dim) for _ in range(4)]
 
     agent = explore.RLPDAgent(args.obs_dim, args.action_dim, args.hidden_dim, args.num_qs, 0.05)
-    variants = {"batched (eager)": (agent, agent.make_optimizers(settings), explore.compile_loss_fns(False))}
+    variants = {"batched (eager)": (agent, agent.make_optimizers(settings), explore.compile_loss_fns("no", 0))}
     loop, loop_optimizers = loop_agent_from(agent)
-    variants["loop of 10 modules (eager, default Adam)"] = (loop, loop_optimizers, explore.compile_loss_fns(False))
+    variants["loop of 10 modules (eager, default Adam)"] = (loop, loop_optimizers, explore.compile_loss_fns("no", 0))
     if args.compile:
         compiled = copy.deepcopy(agent)
-        variants["batched + --compile"] = (compiled, compiled.make_optimizers(settings), explore.compile_loss_fns(True))
+        variants["batched + --compile"] = (compiled, compiled.make_optimizers(settings), explore.compile_loss_fns("yes", 0))
 
     reward_model = explore.RewardModel(args.obs_dim, args.action_dim, args.hidden_dim)
     rm_optimizer = torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True)

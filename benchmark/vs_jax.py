@@ -15,7 +15,8 @@ A ratio is a torch block's median over the JAX block's median of the same round;
 Pieces: `update` (one update call: UTD critic steps, one actor and one temperature step), `rnd_reward` (the RND bonus on
 the online and the offline half of a batch), `rm_mask` (the reward model's mask on the offline half), `rm_update` (the
 reward model's UTD steps on the online half), `rnd_update` (one RND step on the newest transition), `sample` (one
-action for the env).
+action for the env). ExPLORe runs each once per env step, so their sum is the learning cost of one env step (SUPE's
+high level runs 4 update calls and the rest once per 4 env steps).
 """
 
 import importlib.util
@@ -34,6 +35,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
+STEP = "all six: one ExPLORe env step's learning"
 
 
 @dataclass
@@ -78,7 +80,7 @@ def torch_worker(args):
     torch.manual_seed(0)
     agent = explore.RLPDAgent(obs_dim, action_dim, hidden_dim, num_qs, 0.05)
     optimizers = agent.make_optimizers(settings)
-    loss_fns = explore.compile_loss_fns(args.variant == "compile")
+    loss_fns = explore.compile_loss_fns("yes" if args.variant == "compile" else "no", 0)
     rnd = explore.RND(obs_dim, action_dim, hidden_dim, 2.0)
     rnd_optimizer = torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True)
     reward_model = explore.RewardModel(obs_dim, action_dim, hidden_dim)
@@ -187,8 +189,11 @@ def campaign(args, utd):
         print(f"UTD {utd} round {round_index + 1}/{args.rounds}: update {update_ms}", flush=True)
     for worker in workers:
         worker.close()
+    for worker in workers:  # one ExPLORe env step does each piece once: its cost is their sum, round by round
+        rounds = range(args.rounds)
+        blocks[(worker.name, STEP)] = [sum(blocks[(worker.name, piece)][r] for piece in PIECES) for r in rounds]
     rows = []
-    for piece in PIECES:
+    for piece in PIECES + [STEP]:
         reference = blocks[("JAX", piece)][1:]
         for worker in workers:
             own = blocks[(worker.name, piece)][1:]
@@ -228,7 +233,7 @@ def driver(args):
         "|-|-|-|" + "-|-|" * len(args.variants),
     ]
     for utd in args.utd:
-        for piece in PIECES:
+        for piece in PIECES + [STEP]:
             cells = {row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece}
             own = " | ".join(
                 f"{cells[f'torch {v}']['median_ms']:.2f} | {cells[f'torch {v}']['ratio']:.2f} "

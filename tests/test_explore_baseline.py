@@ -401,7 +401,21 @@ def test_batched_update_gives_the_loop_of_modules_losses():
     )
 
 
-def test_compile_flag_runs(datasets, tmp_path):
-    explore_tiny(datasets, "--compile", cwd=tmp_path)
-    scalars = read_scalars(only_run(tmp_path))
-    assert len(scalars["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in scalars["losses/qf_loss"])
+def test_compiled_runs_are_reproducible(datasets, tmp_path):
+    runs = []
+    for name in ("first", "second"):
+        (tmp_path / name).mkdir()
+        result = explore_tiny(datasets, "--compile", "yes", cwd=tmp_path / name)
+        assert "the losses are compiled" in result.stdout
+        scalars = read_scalars(only_run(tmp_path / name))
+        runs.append({tag: values for tag, values in scalars.items() if tag not in TIMING_TAGS})
+    assert len(runs[0]["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in runs[0]["losses/qf_loss"])
+    assert runs[0] == runs[1]
+
+
+def test_auto_compiles_only_runs_long_enough_to_repay_it():
+    assert explore.compile_loss_fns("auto", 9_999) == (explore.critic_loss_fn, explore.actor_loss_fn)
+    assert explore.compile_loss_fns("no", 10**6) == (explore.critic_loss_fn, explore.actor_loss_fn)
+    for setting, calls in [("auto", 10_000), ("yes", 1)]:
+        critic_loss, actor_loss = explore.compile_loss_fns(setting, calls)
+        assert critic_loss is not explore.critic_loss_fn and actor_loss is not explore.actor_loss_fn
