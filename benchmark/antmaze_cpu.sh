@@ -3,6 +3,7 @@
 # antmaze-medium-diverse-v2 with the D4RL ant and the 1M-step data made here by benchmark/ant_data.sh, 3 seeds, one
 # shared scaled-down configuration. Re-running resumes: finished runs are skipped, interrupted ones continue from their
 # checkpoints, so it can span sessions. Outputs docs/results/antmaze_cpu_medium/.
+# A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills RESULTS=/tmp/s/results
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
@@ -10,8 +11,11 @@ export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
 export OMP_NUM_THREADS=1
 TASKS=${TASKS:-antmaze-medium-diverse-v2}
 SEEDS="1 2 3"
-OUT=$REPO/runs/antmaze_cpu_medium
-SKILLS_DIR=$REPO/runs/antmaze_cpu_skills_medium  # outside the sweep folder, which the report reads
+STEPS=${STEPS:-150000}  # env steps per run
+OFFLINE_STEPS=${OFFLINE_STEPS:-50000}  # VAE pretraining steps per seed
+OUT=${OUT:-$REPO/runs/antmaze_cpu_medium}
+SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_medium}  # outside the sweep folder, which the report reads
+RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_medium}
 DATASET=local/antmaze/medium-diverse-d4rl-ant-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   bash benchmark/ant_data.sh
@@ -20,7 +24,7 @@ for seed in $SEEDS; do
   folder=$SKILLS_DIR/seed$seed
   [ -f $folder/skills.pt ] && continue
   mkdir -p $folder
-  (cd $folder && python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps 50000 \
+  (cd $folder && python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
      --vae-hidden-dim 128 --total-timesteps 0 --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt .) &
   [ $seed = 2 ] && wait
 done
@@ -31,11 +35,11 @@ done
 # every method on the D4RL ant, also those that read no data online (Online, Online w/ Traj. Skill)
 # the shared configuration: 64-wide critics and actor, 10 critics, batch 256, 2 critic steps per env step
 # (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill), 150k env steps
-COMMON="--ant d4rl --dataset-id $DATASET --hidden-dim 64 --total-timesteps 150000 --eval-frequency 5000"
+COMMON="--ant d4rl --dataset-id $DATASET --hidden-dim 64 --total-timesteps $STEPS --eval-frequency 5000"
 SKILLS="--utd-ratio 2 --updates-per-step 4 --vae-hidden-dim 128 --skill-checkpoint $SKILLS_DIR/seed{seed}/skills.pt"
 python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
   "SUPE=supe.py $SKILLS" \
   "Online w/ Traj. Skill=online_traj_skill.py $SKILLS" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
-python tools/report.py --sweep runs/antmaze_cpu_medium --out docs/results/antmaze_cpu_medium
+python tools/report.py --sweep $OUT --out $RESULTS
