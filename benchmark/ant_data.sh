@@ -11,5 +11,5 @@ if [ ! -f runs/ant_expert/actor.pt ]; then
     python tools/train_ant_expert.py --out-dir runs/ant_expert $resume
 fi
 cp runs/ant_expert/actor.pt assets/ant_expert.pt
-python tools/check_ant_expert.py --expert assets/ant_expert.pt --episodes 20 --out docs/benchmarks/ant_expert.md
+python tools/check_ant_expert.py --expert assets/ant_expert.pt --episodes 50 --out docs/benchmarks/ant_expert.md
 python tools/make_maze_dataset.py --env antmaze-medium-diverse-v2 --expert assets/ant_expert.pt

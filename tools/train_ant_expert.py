@@ -4,11 +4,11 @@ This follows how OGBench made its antmaze datasets (data_gen_scripts/main_sac.py
 the D4RL-physics ant (OGBench's online ant: timestep 0.02, gear 30, dt 0.1), rewarded by the displacement of the torso
 along a commanded unit direction z in the plane, z resampled every 100 steps and appended to the 27-dim body state
 (the ant's own xy is not observed). Episodes last 1000 steps and end early when the torso leaves the healthy height
-range [0.2, 1.0]. One deviation from OGBench: an episode also ends when the torso turns upside down, so SAC learns
-that a flip costs all future reward (an ant on its back never rights itself; an expert trained without this ended 17 %
-of its 1000-step maze episodes on its back). OGBench's recipe: 400k env steps, one update per step after 10k random
-steps, 256x256 GELU networks, lr 1e-4, batch 256, gamma 0.99, tau 0.005, target entropy -0.5 * dim(A), min of two
-critics.
+range [0.2, 1.0]. OGBench's recipe: 400k env steps, one update per step after 10k random steps, 256x256 GELU
+networks, lr 1e-4, batch 256, gamma 0.99, tau 0.005, target entropy -0.5 * dim(A), min of two critics.
+`--end-when-flipped` also ends an episode when the torso turns upside down. It is off by default: an expert trained
+with it (400k steps) ended 34 % of its 1000-step medium-maze episodes on its back at noise 0.2, against 14 % without
+(docs/antmaze.md).
 
 The maze data generator (`tools/make_maze_dataset.py`) then steers it: z points from the ant to the next BFS waypoint.
 
@@ -64,8 +64,8 @@ class Args:
     """the target entropy is -scale * dim(A)"""
     direction_interval: int = 100
     """steps between two commanded directions"""
-    end_when_flipped: bool = True
-    """end an episode (as a failure) when the torso turns upside down; OGBench only ends it on the torso's height"""
+    end_when_flipped: bool = False
+    """also end an episode (as a failure) when the torso turns upside down (OGBench ends it on the torso's height only)"""
     episode_length: int = 1000
     """steps per episode (an episode ends earlier if the ant falls)"""
     checkpoint_frequency: int = 20_000
@@ -146,7 +146,7 @@ def upside_down(data):
     return bool(data.xmat[1, 8] < 0)
 
 
-def make_ant(episode_length, direction_interval, seed, end_when_flipped=True):
+def make_ant(episode_length, direction_interval, seed, end_when_flipped=False):
     import ogbench.online_locomotion  # noqa: F401  (registers online-ant-v0, the D4RL-physics ant)
 
     env = gym.make("online-ant-v0", max_episode_steps=episode_length)
