@@ -76,8 +76,8 @@ class Args:
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
-    """torch.compile the losses (about 1 min to compile on CPU the first time, then ~20 % faster updates); auto: compile
-    when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then 14-27 % faster updates); auto:
+    compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
     """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end
@@ -337,9 +337,8 @@ class RewardModel(nn.Module):
 
     @torch.no_grad()
     def mask(self, obs, actions):
-        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member runs."""
-        mask_member = torch.ones(1, dtype=torch.long, device=obs.device)
-        return torch.sigmoid(self.net(torch.cat([obs, actions], -1), mask_member)[0, :, 0])
+        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member (a view) runs."""
+        return torch.sigmoid(self.net(torch.cat([obs, actions], -1), slice(1, 2))[0, :, 0])
 
 
 def update_reward_model(reward_model, optimizer, online, num_slices):

@@ -139,7 +139,7 @@ if __name__ == "__main__":
         f"# One env step of {args.script}, `{args.config}` config, end to end",
         "",
         f"`python benchmark/step_cost.py --script {args.script} --config {args.config} --env-steps {args.env_steps} "
-        f"--learning-starts {args.learning_starts}` (the run: `{args.script} {' '.join(flags)}`)",
+        f"--learning-starts {args.learning_starts} --compile {args.compile}` (the run: `{args.script} {' '.join(flags)}`)",
         "",
         f"{args.env_steps} env steps, {args.env_steps - args.learning_starts} of them with learning; the loop took "
         f"{loop:.1f} s, **{loop * per_step:.1f} ms per env step** ({setup:.1f} s of setup and evaluation apart).",

@@ -101,7 +101,8 @@ def torch_worker(args):
 
     def rnd_reward():
         batch = buffer.sample(rows)
-        rnd.bonus(batch.observations[:half], batch.actions[:half]), rnd.bonus(batch.observations[half:], batch.actions[half:])
+        rnd.bonus(batch.observations[:half], batch.actions[:half])  # the online half
+        rnd.bonus(batch.observations[half:], batch.actions[half:])  # the offline half
 
     def rm_mask():
         batch = buffer.sample(half)
