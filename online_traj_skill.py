@@ -360,9 +360,11 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
+    critic.requires_grad_(False)  # the actor's loss moves the actor only: no critic weight gradients are computed
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
+    critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
-    policy_loss.backward(inputs=list(actor.parameters()))  # no gradients for the critic weights
+    policy_loss.backward()
     optimizers["actor"].step()
     alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
     optimizers["alpha"].zero_grad(set_to_none=True)

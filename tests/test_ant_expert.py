@@ -109,3 +109,40 @@ def test_the_expert_check_reports_the_generators_own_episodes(tmp_path):
     rows = out.read_text().splitlines()[4:]
     assert [row.split(" | ")[1] for row in rows] == ["0.0"] * 3 + ["0.2"] * 3
     assert all("free cells visited" in row and "flipped" in row for row in rows if "maze" in row)
+
+
+def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkpoint(tmp_path):
+    trainer = import_script("tools/train_ant_expert")
+    env = trainer.make_ant(episode_length=200, direction_interval=100, seed=0, maze="medium")
+    obs, _ = env.reset(seed=0)
+    unwrapped, planner = env.unwrapped, env.planner
+    assert obs.shape == (29,) and planner.cell_of(unwrapped.data.qpos[:2]) in env.free_cells
+    goals = {tuple(unwrapped.goal)}
+    for _ in range(60):
+        xy = unwrapped.data.qpos[:2].copy()
+        towards = planner.waypoint(xy, unwrapped.goal) - xy
+        np.testing.assert_allclose(obs[-2:], towards / np.linalg.norm(towards), atol=1e-5)  # the generator's command
+        np.testing.assert_allclose(obs[:-2], np.concatenate([unwrapped.data.qpos[2:], unwrapped.data.qvel]))
+        obs, reward, terminated, _, info = env.step(env.action_space.sample())
+        assert np.isclose(reward, (unwrapped.data.qpos[:2] - xy) @ (towards / np.linalg.norm(towards)), atol=1e-6)
+        assert terminated == info["fell"]
+        if info["success"]:
+            assert tuple(unwrapped.goal) not in goals  # a new goal once the torso is within 0.5 m
+        goals.add(tuple(unwrapped.goal))
+    unwrapped.goal = unwrapped.data.qpos[:2].copy()  # put the goal under the ant: the next step reaches it
+    _, _, _, _, info = env.step(np.zeros(8))
+    assert info["success"] and np.linalg.norm(unwrapped.goal - unwrapped.data.qpos[:2]) > 0.5
+
+    train(tmp_path / "base", "--total-timesteps", 400, cwd=tmp_path)
+    base = torch.load(tmp_path / "base" / "checkpoint.pt", weights_only=False)["agent"]
+    tuned = train(tmp_path / "tuned", "--total-timesteps", 300, "--maze", "medium", "--init-from",
+                  tmp_path / "base" / "checkpoint.pt", cwd=tmp_path)  # fmt: skip
+    assert "fine-tuning the networks of" in tuned.stdout
+    actor = torch.load(tmp_path / "tuned" / "actor.pt")
+    assert "medium maze" in actor["env"]
+    assert any(not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"])  # it trained from there
+    wrong = train(tmp_path / "wrong", "--hidden-dim", 64, "--init-from", tmp_path / "base" / "checkpoint.pt", cwd=tmp_path,
+                  check=False)  # fmt: skip
+    assert wrong.returncode == 2 and "--hidden-dim 32, not 64" in wrong.stderr
+    actor_file = train(tmp_path / "wrong2", "--init-from", tmp_path / "tuned" / "actor.pt", cwd=tmp_path, check=False)
+    assert actor_file.returncode == 2 and "pass its checkpoint.pt" in actor_file.stderr

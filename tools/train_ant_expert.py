@@ -25,6 +25,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -66,6 +67,12 @@ class Args:
     """steps between two commanded directions"""
     end_when_flipped: bool = False
     """also end an episode (as a failure) when the torso turns upside down (OGBench ends it on the torso's height only)"""
+    maze: Optional[Literal["medium", "large"]] = None
+    """walk inside this D4RL maze, commanded as the data generator commands (towards the next BFS waypoint to a random
+    goal cell) instead of a random direction every --direction-interval steps"""
+    init_from: Optional[str] = None
+    """start the networks and the temperature from this training's checkpoint.pt (a fine-tune: the replay buffer and the
+    optimiser start empty, and the first --learning-starts steps act with the loaded policy, not at random)"""
     episode_length: int = 1000
     """steps per episode (an episode ends earlier if the ant falls)"""
     checkpoint_frequency: int = 20_000
@@ -100,6 +107,8 @@ def check_args(args):
         fail(f"--learning-starts {args.learning_starts}: must be at least --batch-size ({args.batch_size})")
     if args.eval_episodes < 1 or args.eval_action_noise < 0 or args.target_entropy_scale < 0:
         fail("--eval-episodes must be >= 1, --eval-action-noise and --target-entropy-scale >= 0")
+    if args.init_from is not None and not os.path.isfile(args.init_from):
+        fail(f"--init-from {args.init_from}: no such file (a checkpoint.pt of this script)")
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -146,7 +155,62 @@ def upside_down(data):
     return bool(data.xmat[1, 8] < 0)
 
 
-def make_ant(episode_length, direction_interval, seed, end_when_flipped=False):
+class MazeDirectionalAnt(gym.Wrapper):
+    """The same task inside a D4RL maze, commanded exactly as tools/make_maze_dataset.py steers the expert: z is the unit
+    vector to the next BFS waypoint towards a random goal cell, a new goal once the torso is within 0.5 m of it, the start
+    a random free cell. The episode ends, as on the open floor, when the torso leaves the healthy height range [0.2, 1]."""
+
+    def __init__(self, env, maze_map, seed, end_when_flipped):
+        from make_maze_dataset import WaypointPlanner  # the generator's planner, so the commands are the data's
+
+        super().__init__(env)
+        self.planner = WaypointPlanner(maze_map, scale=4.0, d4rl_frame=True)
+        self.free_cells = [(i, j) for i, row in enumerate(maze_map) for j, cell in enumerate(row) if cell != 1]
+        self.end_when_flipped = end_when_flipped
+        self.rng = np.random.default_rng(seed)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
+
+    def random_cell_centre(self):
+        return self.planner.centre_of(self.free_cells[self.rng.integers(len(self.free_cells))])
+
+    def command(self):
+        xy = self.unwrapped.data.qpos[:2]
+        towards = self.planner.waypoint(xy, self.unwrapped.goal) - xy
+        self.direction = towards / (np.linalg.norm(towards) + 1e-6)
+        return np.concatenate([self.unwrapped.data.qpos[2:], self.unwrapped.data.qvel, self.direction])
+
+    def reset(self, **kwargs):
+        _, info = self.env.reset(**kwargs)
+        unwrapped = self.unwrapped
+        qpos = unwrapped.data.qpos.copy()  # D4RL's reset noise, moved to a random free cell
+        qpos[:2] += self.random_cell_centre()
+        unwrapped.set_state(qpos, unwrapped.data.qvel.copy())
+        unwrapped.goal = self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+        return self.command(), info
+
+    def step(self, action):
+        xy_before = self.unwrapped.data.qpos[:2].copy()
+        _, _, _, truncated, info = self.env.step(action)
+        if info["success"]:
+            self.unwrapped.goal = self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+        reward = float((self.unwrapped.data.qpos[:2] - xy_before) @ self.direction)
+        info["speed_along_direction"] = reward / self.unwrapped.dt
+        info["fell"] = not 0.2 <= self.unwrapped.data.qpos[2] <= 1.0
+        info["flipped"] = upside_down(self.unwrapped.data)
+        terminated = info["fell"] or (self.end_when_flipped and info["flipped"])
+        return self.command(), reward, terminated, truncated, info
+
+
+def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, maze=None):
+    if maze is not None:
+        tools = Path(__file__).resolve().parent
+        sys.path[:0] = [str(tools), str(tools.parent)]  # the data generator's planner and the scripts' D4RL-ant maze
+        from explore_baseline import TASKS, D4RLAntMaze
+
+        maze_map = TASKS[f"antmaze-{maze}-diverse-v2"].maze_map
+        layout = [[1 if cell == 1 else 0 for cell in row] for row in maze_map]
+        env = gym.wrappers.TimeLimit(D4RLAntMaze(layout, continuing=True), episode_length)
+        return MazeDirectionalAnt(env, maze_map, seed, end_when_flipped)
     import ogbench.online_locomotion  # noqa: F401  (registers online-ant-v0, the D4RL-physics ant)
 
     env = gym.make("online-ant-v0", max_episode_steps=episode_length)
@@ -277,7 +341,7 @@ def evaluate(actor, args, action_noise, seed):
     """Mean speed along the commanded direction (m/s) and the fractions of episodes that fell or flipped.
 
     Evaluation episodes always run to their end or a fall, so a flip is counted, never hidden by an early end."""
-    env = make_ant(args.episode_length, args.direction_interval, seed, end_when_flipped=False)
+    env = make_ant(args.episode_length, args.direction_interval, seed, end_when_flipped=False, maze=args.maze)
     noise_rng = np.random.default_rng(seed)
     speeds, fallen, flipped = [], 0, 0
     for episode in range(args.eval_episodes):
@@ -343,6 +407,19 @@ def load_checkpoint(path, args):
     return state
 
 
+def load_trained_agent(path, args):
+    """The agent's weights of another training's checkpoint, refused unless its networks have this run's shapes."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:
+        fail(f"--init-from {path} is not a readable checkpoint ({type(error).__name__})")
+    if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
+        fail(f"--init-from {path} was not written by tools/train_ant_expert.py (pass its checkpoint.pt, not actor.pt)")
+    if state["args"]["hidden_dim"] != args.hidden_dim:
+        fail(f"--init-from {path} has --hidden-dim {state['args']['hidden_dim']}, not {args.hidden_dim}")
+    return state["agent"]
+
+
 def save_actor(path, actor, args, obs_dim, action_dim, step):
     atomic_save(
         {
@@ -350,7 +427,7 @@ def save_actor(path, actor, args, obs_dim, action_dim, step):
             "obs_dim": obs_dim,
             "action_dim": action_dim,
             "hidden_dim": args.hidden_dim,
-            "env": "ogbench online-ant-v0 (D4RL ant) + a unit direction",
+            "env": "ogbench online-ant-v0 (D4RL ant) + a unit direction" + (f", in the {args.maze} maze" if args.maze else ""),
             "steps": step,
             "actor": actor.state_dict(),
         },
@@ -373,13 +450,16 @@ if __name__ == "__main__":
 
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1, args.end_when_flipped)
+    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1, args.end_when_flipped, args.maze)
     env.action_space.seed(args.seed + 2)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     agent = SAC(obs_dim, action_dim, args)
     buffer = ReplayBuffer(args.total_timesteps, obs_dim, action_dim, args.seed + 3)
     start_step, episode = 0, 0
     if state is None:
+        if args.init_from is not None:
+            agent.load_state_dict(load_trained_agent(args.init_from, args))
+            print(f"fine-tuning the networks of {args.init_from}")
         obs, _ = env.reset(seed=args.seed)
     else:  # checkpoints are taken at episode ends, so the resumed run starts the same next episode
         agent.load_state_dict(state["agent"])
@@ -404,7 +484,7 @@ if __name__ == "__main__":
     next_checkpoint = (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
     start_time, losses = time.time(), None
     for step in range(start_step + 1, args.total_timesteps + 1):
-        if step <= args.learning_starts:
+        if step <= args.learning_starts and args.init_from is None:
             action = env.action_space.sample()
         else:
             with torch.no_grad():
