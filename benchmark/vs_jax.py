@@ -15,8 +15,9 @@ A ratio is a torch block's median over the JAX block's median of the same round;
 Pieces: `update` (one update call: UTD critic steps, one actor and one temperature step), `rnd_reward` (the RND bonus on
 the online and the offline half of a batch), `rm_mask` (the reward model's mask on the offline half), `rm_update` (the
 reward model's UTD steps on the online half), `rnd_update` (one RND step on the newest transition), `sample` (one
-action for the env). ExPLORe runs each once per env step, so their sum is the learning cost of one env step (SUPE's
-high level runs 4 update calls and the rest once per 4 env steps).
+action for the env). ExPLORe runs each once per env step, so their sum is the learning cost of one env step. SUPE's high
+level (skill dimension 8, the same sizes) runs, once per skill, 4 update calls with their bonuses and masks, and the rest
+once: that weighted sum is its row.
 """
 
 import importlib.util
@@ -36,6 +37,10 @@ import tyro
 REPO = Path(__file__).resolve().parents[1]
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
 STEP = "all six: one ExPLORe env step's learning"
+# SUPE's high level, once per skill (4 env steps): 4 update calls, each with its RND bonuses and reward-model mask, then
+# one reward-model update, one RND step and one skill sampled; its sizes are the same (29-dim state, 8-dim skill)
+SUPE_STEP = "SUPE: one high-level step's learning"
+SUPE_COUNTS = dict(update=4, rnd_reward=4, rm_mask=4, rm_update=1, rnd_update=1, sample=1)
 
 
 @dataclass
@@ -193,8 +198,10 @@ def campaign(args, utd):
     for worker in workers:  # one ExPLORe env step does each piece once: its cost is their sum, round by round
         rounds = range(args.rounds)
         blocks[(worker.name, STEP)] = [sum(blocks[(worker.name, piece)][r] for piece in PIECES) for r in rounds]
+        weighted = [sum(n * blocks[(worker.name, piece)][r] for piece, n in SUPE_COUNTS.items()) for r in rounds]
+        blocks[(worker.name, SUPE_STEP)] = weighted
     rows = []
-    for piece in PIECES + [STEP]:
+    for piece in PIECES + [STEP, SUPE_STEP]:
         reference = blocks[("JAX", piece)][1:]
         for worker in workers:
             own = blocks[(worker.name, piece)][1:]
@@ -234,7 +241,7 @@ def driver(args):
         "|-|-|-|" + "-|-|" * len(args.variants),
     ]
     for utd in args.utd:
-        for piece in PIECES + [STEP]:
+        for piece in PIECES + [STEP, SUPE_STEP]:
             cells = {row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece}
             own = " | ".join(
                 f"{cells[f'torch {v}']['median_ms']:.2f} | {cells[f'torch {v}']['ratio']:.2f} "

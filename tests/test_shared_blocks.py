@@ -1,7 +1,7 @@
 """Every `# [shared:<name>] begin/end` block must be byte-identical in every script that has it.
 
 To change shared code, edit it in one script, then copy it to the others: `python tests/test_shared_blocks.py --write`
-copies each block from the first file listed for it in REQUIRED.
+copies each block from the first file listed for it in REQUIRED. `--sizes` prints each script's lines by block.
 """
 
 import difflib
@@ -100,5 +100,22 @@ def write():
             print(f"[shared:{block}] {files[0]} -> {name}")
 
 
+def sizes():
+    """A markdown table: each script's lines, its plumbing blocks, its algorithm blocks, and the rest (its own code)."""
+    plumbing = ["args-common", "tasks", "load-dataset", "replay-buffer", "evaluate", "checkpoint", "skills-file"]
+    plumbing += ["seeding", "tracking", "logging"]
+    print("| script | lines | plumbing blocks | shared algorithm blocks | its own code, Args and main block |")
+    print("|-|-|-|-|-|")
+    for name in ALL:
+        text = (REPO / name).read_text()
+        total = text.count("\n")
+        found = {block: body.count("\n") + 2 for block, body in blocks(REPO / name).items()}  # with the two markers
+        shared_plumbing = sum(lines for block, lines in found.items() if block in plumbing)
+        algorithm = sum(lines for block, lines in found.items() if block not in plumbing)
+        print(f"| {name} | {total:,} | {shared_plumbing:,} | {algorithm:,} | {total - shared_plumbing - algorithm:,} |")
+
+
 if __name__ == "__main__" and "--write" in sys.argv:
     write()
+if __name__ == "__main__" and "--sizes" in sys.argv:
+    sizes()
