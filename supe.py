@@ -615,6 +615,15 @@ def skill_settings(args, task, obs_dim, action_dim):
     return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
 
 
+def draw_distinct(n, k):
+    """k distinct indices in [0, n), uniform over the k-subsets (the reference's draw without replacement), without
+    permuting all n every step: draw k at random, then redraw the duplicates (rare when k << n)."""
+    chosen = torch.randint(n, (k,))
+    while (distinct := chosen.unique()).numel() < k:
+        chosen = torch.cat([distinct, torch.randint(n, (k - distinct.numel(),))])
+    return chosen
+
+
 def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
     runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
@@ -628,10 +637,10 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     observations = torch.as_tensor(dataset.observations)
     actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
-    offsets, step_start = torch.arange(args.skill_horizon), time.time()
+    starts, offsets, step_start = torch.as_tensor(starts), torch.arange(args.skill_horizon), time.time()
+    batch_size = min(args.vae_batch_size, len(starts))  # a dataset of fewer segments gives all of them
     for offline_step in range(first_step, args.offline_steps + 1):
-        chosen = torch.as_tensor(starts)[torch.randperm(len(starts))[: args.vae_batch_size]]
-        index = chosen[:, None] + offsets  # [batch, H]
+        index = starts[draw_distinct(len(starts), batch_size)][:, None] + offsets  # [batch, H]
         loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -128,6 +128,23 @@ def test_segment_starts_respect_episode_ends():
     assert supe.segment_starts(ends, 2).tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9, 10]
 
 
+def test_pretraining_batches_are_distinct_and_uniform():
+    torch.manual_seed(0)
+    for n, k in [(10, 10), (10, 9), (1_000_000, 256)]:
+        chosen = supe.draw_distinct(n, k)
+        assert len(chosen) == k and len(chosen.unique()) == k and 0 <= chosen.min() and chosen.max() < n
+    counts = torch.zeros(6)
+    for _ in range(6000):  # 3 of 6 items: each is in a subset with probability 1/2
+        counts[supe.draw_distinct(6, 3)] += 1
+    assert torch.allclose(counts / 6000, torch.full((6,), 0.5), atol=0.03)
+    pairs = torch.zeros(6, 6)
+    for _ in range(6000):  # and every pair with probability 1/5, as uniform 3-subsets give
+        chosen = supe.draw_distinct(6, 3)
+        pairs[chosen[:, None], chosen] += 1
+    off_diagonal = pairs[~torch.eye(6, dtype=bool)] / 6000
+    assert torch.allclose(off_diagonal, torch.full_like(off_diagonal, 0.2), atol=0.03)
+
+
 def tiny_dataset():
     rng = np.random.default_rng(0)
     n, obs_dim = 10, 3
