@@ -11,9 +11,14 @@ with it (400k steps) ended 34 % of its 1000-step medium-maze episodes on its bac
 (docs/antmaze.md).
 
 The maze data generator (`tools/make_maze_dataset.py`) then steers it: z points from the ant to the next BFS waypoint.
+An expert trained on the open floor alone never touches a wall, and flips after wall contacts in the mazes; a second
+stage (our addition to OGBench's recipe) fine-tunes it inside a maze on exactly the generator's commands (`--maze`,
+`--init-from` the first stage's checkpoint), with the same reward:
 
     python tools/train_ant_expert.py --out-dir runs/ant_expert               # about 2 h on one core
     python tools/train_ant_expert.py --out-dir runs/ant_expert --resume      # after an interruption
+    python tools/train_ant_expert.py --out-dir runs/ant_expert_maze --maze medium --init-from runs/ant_expert/checkpoint.pt \
+        --total-timesteps 150000 --learning-starts 5000 --eval-frequency 25000 --checkpoint-frequency 10000  # about 40 min
 
 It runs on one thread (a second thread makes small-batch updates slower on a shared CPU), checkpoints at the first
 episode end after every `--checkpoint-frequency` steps (networks, optimiser, replay buffer and every RNG), and a
