@@ -179,7 +179,7 @@ class EnsembleLinear(nn.Module):
         weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return torch.baddbmm(bias, x, weight)
+        return torch.bmm(x, weight) + bias  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
 
 
 class EnsembleMLP(nn.Module):
