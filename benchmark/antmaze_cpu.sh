@@ -19,16 +19,19 @@ RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_medium}
 DATASET=local/antmaze/medium-diverse-d4rl-ant-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   bash benchmark/ant_data.sh
-# VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time
-for seed in $SEEDS; do
-  folder=$SKILLS_DIR/seed$seed
-  [ -f $folder/skills.pt ] && continue
+# VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
+# checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads)
+pretrain() {
+  local folder=$SKILLS_DIR/seed$1
+  [ -f $folder/skills.pt ] && return
   mkdir -p $folder
+  local checkpoint=$(ls $folder/runs/*/checkpoint.pt 2>/dev/null | head -1)
   (cd $folder && python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
-     --vae-hidden-dim 128 --total-timesteps 0 --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt .) &
-  [ $seed = 2 ] && wait
-done
-wait
+     --vae-hidden-dim 128 --total-timesteps 0 --seed $1 --exp-name skills --checkpoint-frequency 5000 \
+     ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .)
+}
+pretrain 1 & pretrain 2 & wait
+OMP_NUM_THREADS=2 pretrain 3  # alone: both cores
 for seed in $SEEDS; do
   [ -f $SKILLS_DIR/seed$seed/skills.pt ] || { echo "pretraining failed: $SKILLS_DIR/seed$seed/log.txt"; exit 1; }
 done
