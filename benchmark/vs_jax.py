@@ -4,13 +4,18 @@ the same work in the official code's structure (flax `nn.vmap` ensemble, `lax.sc
 Both sides are long-lived worker processes speaking one protocol: after warming up, a worker prints
 `{"ready": true}`, then answers each stdin line `{"cmd": "time", "n": N, "what": PIECE}` with
 `{"times": [seconds per call]}`. This file is the torch worker (`--role worker`) and the driver: it starts the JAX worker
-(`--jax-worker`, a script you have, run by `--jax-python` with `worker scan`, the sizes passed as the environment variables
-UTD, BATCH and WORKLOAD=all) and one torch worker per variant, pins them all to the same cores, and runs blocks of calls
-round-robin, rotating the order every round, so that only one worker computes at a time and all see the same load.
+(`--jax-worker`, by default benchmark/jax_rlpd_worker.py, the official update's structure in flax/optax; any script of the
+same protocol can be passed instead; run by `--jax-python` with `worker scan`, the sizes passed as the environment
+variables UTD, BATCH and WORKLOAD=all) and one torch worker per variant, pins them all to the same cores, and runs blocks
+of calls round-robin, rotating the order every round, so that only one worker computes at a time and all see the same
+load.
 A ratio is a torch block's median over the JAX block's median of the same round; the table gives the median over rounds
 (the first round dropped) with its range.
 
-    python benchmark/vs_jax.py --jax-python JAXVENV/bin/python --jax-worker PATH/jax_rlpd.py --threads 1 --utd 2 20
+    python benchmark/vs_jax.py --jax-python JAXVENV/bin/python --jax-worker benchmark/jax_rlpd_worker.py --threads 1 --utd 2 20
+
+JAXVENV is a venv with jax 0.4.30, flax 0.10.0, optax 0.2.3 and numpy 1.26.4 (benchmark/jax_rlpd_worker.py says how to
+make one); `--jax-worker` may be left out, this is its default.
 
 Pieces: `update` (one update call: UTD critic steps, one actor and one temperature step), `rnd_reward` (the RND bonus on
 the online and the offline half of a batch), `rm_mask` (the reward model's mask on the offline half), `rm_update` (the
@@ -35,6 +40,7 @@ from typing import List, Literal, Optional
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+JAX_WORKER = Path(__file__).resolve().parent / "jax_rlpd_worker.py"
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
 STEP = "all six: one ExPLORe env step's learning"
 # SUPE's high level, once per skill (4 env steps): 4 update calls, each with its RND bonuses and reward-model mask, then
@@ -49,8 +55,8 @@ class Args:
     """driver: run the comparison; worker: one torch worker (started by the driver)"""
     jax_python: Optional[str] = None
     """the python of a venv with jax/flax/optax (driver)"""
-    jax_worker: Optional[str] = None
-    """the JAX timing worker script (driver)"""
+    jax_worker: str = str(JAX_WORKER)
+    """the JAX timing worker script (driver): benchmark/jax_rlpd_worker.py, or another of the same protocol"""
     threads: int = 1
     """threads of every worker (1: pinned to the last core; 2: both cores)"""
     utd: List[int] = field(default_factory=lambda: [2, 20])
@@ -212,8 +218,8 @@ def campaign(args, utd):
 
 
 def driver(args):
-    if not (args.jax_python and args.jax_worker):
-        raise SystemExit("error: pass --jax-python (a venv with jax, flax and optax) and --jax-worker (its timing worker)")
+    if not args.jax_python:
+        raise SystemExit("error: pass --jax-python (the python of a venv with jax, flax and optax)")
     for path in (args.jax_python, args.jax_worker):
         if not os.path.exists(path):
             raise SystemExit(f"error: {path} does not exist")
