@@ -618,6 +618,8 @@ def skill_settings(args, task, obs_dim, action_dim):
 def draw_distinct(n, k):
     """k distinct indices in [0, n), uniform over the k-subsets (the reference's draw without replacement), without
     permuting all n every step: draw k at random, then redraw the duplicates (rare when k << n)."""
+    if 2 * k > n:  # duplicates would be common: a permutation is then the cheaper draw
+        return torch.randperm(n)[:k]
     chosen = torch.randint(n, (k,))
     while (distinct := chosen.unique()).numel() < k:
         chosen = torch.cat([distinct, torch.randint(n, (k - distinct.numel(),))])
@@ -627,6 +629,8 @@ def draw_distinct(n, k):
 def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
     runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
+    if len(starts) == 0:
+        fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
     first_step = 1
     if resume:

@@ -25,13 +25,13 @@ pretrain() {
   local folder=$SKILLS_DIR/seed$1
   [ -f $folder/skills.pt ] && return
   mkdir -p $folder
-  local checkpoint=$(ls $folder/runs/*/checkpoint.pt 2>/dev/null | head -1)
-  (cd $folder && python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
+  (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
+   python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
      --vae-hidden-dim 128 --total-timesteps 0 --seed $1 --exp-name skills --checkpoint-frequency 5000 \
-     ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .)
+     ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
 }
 pretrain 1 & pretrain 2 & wait
-OMP_NUM_THREADS=2 pretrain 3  # alone: both cores
+[ -f $SKILLS_DIR/seed1/skills.pt ] && [ -f $SKILLS_DIR/seed2/skills.pt ] && OMP_NUM_THREADS=2 pretrain 3  # alone: both cores
 for seed in $SEEDS; do
   [ -f $SKILLS_DIR/seed$seed/skills.pt ] || { echo "pretraining failed: $SKILLS_DIR/seed$seed/log.txt"; exit 1; }
 done

@@ -135,14 +135,27 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
 
     train(tmp_path / "base", "--total-timesteps", 400, cwd=tmp_path)
     base = torch.load(tmp_path / "base" / "checkpoint.pt", weights_only=False)["agent"]
-    tuned = train(tmp_path / "tuned", "--total-timesteps", 300, "--maze", "medium", "--init-from",
-                  tmp_path / "base" / "checkpoint.pt", cwd=tmp_path)  # fmt: skip
+    tuned = train(
+        tmp_path / "tuned",
+        "--total-timesteps",
+        300,
+        "--maze",
+        "medium",
+        "--seed",
+        1,
+        "--init-from",
+        tmp_path / "base" / "checkpoint.pt",
+        cwd=tmp_path,
+    )  # fmt: skip  (another seed: another fresh init)
     assert "fine-tuning the networks of" in tuned.stdout
     actor = torch.load(tmp_path / "tuned" / "actor.pt")
     assert "medium maze" in actor["env"]
-    assert any(not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"])  # it trained from there
+    assert any(not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"])  # it trained
+    # from there: 44 Adam steps at lr 1e-4 move a weight by well under 0.05, seed 1's own initialisation lies far off
+    assert all((actor["actor"][k] - base[f"actor.{k}"]).abs().max() < 0.05 for k in actor["actor"])
     wrong = train(tmp_path / "wrong", "--hidden-dim", 64, "--init-from", tmp_path / "base" / "checkpoint.pt", cwd=tmp_path,
                   check=False)  # fmt: skip
     assert wrong.returncode == 2 and "--hidden-dim 32, not 64" in wrong.stderr
     actor_file = train(tmp_path / "wrong2", "--init-from", tmp_path / "tuned" / "actor.pt", cwd=tmp_path, check=False)
     assert actor_file.returncode == 2 and "pass its checkpoint.pt" in actor_file.stderr
+    assert not (tmp_path / "wrong").exists() and not (tmp_path / "wrong2").exists()  # refused before any folder is made

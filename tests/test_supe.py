@@ -145,6 +145,14 @@ def test_pretraining_batches_are_distinct_and_uniform():
     assert torch.allclose(off_diagonal, torch.full_like(off_diagonal, 0.2), atol=0.03)
 
 
+def test_pretraining_refuses_data_without_a_segment(capsys):
+    args = supe.Args(skill_horizon=4)
+    vae = supe.SkillVAE(3, 2, 16, 8, 4)
+    with pytest.raises(SystemExit) as exit_info:
+        supe.pretrain_skills(vae, None, np.zeros(0, dtype=np.int64), args, "unused", torch.device("cpu"))
+    assert exit_info.value.code == 2 and "no 4-step segment inside one episode" in capsys.readouterr().err
+
+
 def tiny_dataset():
     rng = np.random.default_rng(0)
     n, obs_dim = 10, 3

@@ -69,7 +69,7 @@ class Args:
     target_entropy_scale: float = 0.5
     """the target entropy is -scale * dim(A)"""
     direction_interval: int = 100
-    """steps between two commanded directions"""
+    """steps between two commanded directions (ignored with --maze, where the waypoints command)"""
     end_when_flipped: bool = False
     """also end an episode (as a failure) when the torso turns upside down (OGBench ends it on the torso's height only)"""
     maze: Optional[Literal["medium", "large"]] = None
@@ -112,7 +112,7 @@ def check_args(args):
         fail(f"--learning-starts {args.learning_starts}: must be at least --batch-size ({args.batch_size})")
     if args.eval_episodes < 1 or args.eval_action_noise < 0 or args.target_entropy_scale < 0:
         fail("--eval-episodes must be >= 1, --eval-action-noise and --target-entropy-scale >= 0")
-    if args.init_from is not None and not os.path.isfile(args.init_from):
+    if args.init_from is not None and not args.resume and not os.path.isfile(args.init_from):
         fail(f"--init-from {args.init_from}: no such file (a checkpoint.pt of this script)")
 
 
@@ -209,7 +209,9 @@ class MazeDirectionalAnt(gym.Wrapper):
 def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, maze=None):
     if maze is not None:
         tools = Path(__file__).resolve().parent
-        sys.path[:0] = [str(tools), str(tools.parent)]  # the data generator's planner and the scripts' D4RL-ant maze
+        for folder in (str(tools.parent), str(tools)):  # the data generator's planner and the scripts' D4RL-ant maze
+            if folder not in sys.path:
+                sys.path.insert(0, folder)
         from explore_baseline import TASKS, D4RLAntMaze
 
         maze_map = TASKS[f"antmaze-{maze}-diverse-v2"].maze_map
@@ -448,6 +450,7 @@ if __name__ == "__main__":
     if not args.resume and checkpoint_path.exists():
         fail(f"{checkpoint_path} exists: pass --resume to continue that run, or another --out-dir")
     state = load_checkpoint(checkpoint_path, args) if args.resume else None
+    initial_agent = load_trained_agent(args.init_from, args) if args.init_from is not None and state is None else None
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -462,8 +465,11 @@ if __name__ == "__main__":
     buffer = ReplayBuffer(args.total_timesteps, obs_dim, action_dim, args.seed + 3)
     start_step, episode = 0, 0
     if state is None:
-        if args.init_from is not None:
-            agent.load_state_dict(load_trained_agent(args.init_from, args))
+        if initial_agent is not None:
+            try:
+                agent.load_state_dict(initial_agent)
+            except RuntimeError as error:
+                fail(f"--init-from {args.init_from} holds other networks: {str(error).splitlines()[0]}")
             print(f"fine-tuning the networks of {args.init_from}")
         obs, _ = env.reset(seed=args.seed)
     else:  # checkpoints are taken at episode ends, so the resumed run starts the same next episode
