@@ -1442,7 +1442,7 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
     offline_buffer, dataset_min_reward = None, 0.0
-    if args.offline_ratio > 0:
+    if args.offline_ratio > 0 and args.total_timesteps > 0:  # a pretraining-only run needs no high-level data
         segments = relabel_segments(dataset, starts, hilp, args.skill_horizon, args.gamma, device)
         offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
         offline_buffer.extend(**segments)
