@@ -76,8 +76,8 @@ class Args:
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
-    """torch.compile the losses (about 1 min to compile on CPU the first time, then 17-28 % less time per update); auto:
-    compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
+    one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
     """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end

@@ -1,18 +1,21 @@
 #!/usr/bin/env bash
-# The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2, the default goal)
-# with the same 1M-step unlabeled planner dataset, 3 seeds, one shared scaled-down configuration (15-30 min per run
-# here, two at a time: about 4 h in all, so it spans sessions). Re-running resumes: finished runs are skipped,
-# interrupted ones continue from their checkpoints. Outputs docs/results/pointmaze_cpu_<maze>/ (curves, first-goal table, IQM, raw CSVs).
-#   MAZE=large TASKS="pointmaze-large-v2 pointmaze-large-v2-2" bash benchmark/pointmaze_cpu.sh   # SUPE's goals
+# The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2-2, SUPE's goal
+# cell (1,5), which no constant push reaches: docs/benchmarks/constant_push.md) with the same 1M-step unlabeled planner
+# dataset, 3 seeds, one shared scaled-down configuration (15-30 min per run here, two at a time: about 4 h in all, so
+# it spans sessions). Re-running resumes: finished runs are skipped, interrupted ones continue from their checkpoints.
+# Outputs docs/results/pointmaze_cpu_<maze><goal>/ (curves, first-goal table, IQM, raw CSVs).
+#   GOAL= bash benchmark/pointmaze_cpu.sh   # D4RL's goal (6,6), reached by a constant push: docs/results/pointmaze_cpu_medium
+#   MAZE=large GOAL=-3 bash benchmark/pointmaze_cpu.sh   # another maze and goal; the skills are shared by a maze's goals
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
 export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
 export OMP_NUM_THREADS=1
 MAZE=${MAZE:-medium}
-TASKS=${TASKS:-pointmaze-$MAZE-v2}
+GOAL=${GOAL--2}  # SUPE's goal variants -2/-3/-4; empty: D4RL's goal
+TASKS=pointmaze-$MAZE-v2$GOAL
 SEEDS="1 2 3"
-OUT=$REPO/runs/pointmaze_cpu_$MAZE
+OUT=$REPO/runs/pointmaze_cpu_$MAZE$GOAL
 SKILLS_DIR=$REPO/runs/pointmaze_cpu_skills_$MAZE  # outside the sweep folder, which the report reads
 DATASET=local/pointmaze/$MAZE-planner-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
@@ -47,4 +50,4 @@ python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS -
   "Online w/ HILP Skills=hilp_offline.py $SKILLS $HILP --offline-ratio 0 --no-rnd-offline" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
-python tools/report.py --sweep runs/pointmaze_cpu_$MAZE --out docs/results/pointmaze_cpu_$MAZE  # relative: the tables name it
+python tools/report.py --sweep runs/pointmaze_cpu_$MAZE$GOAL --out docs/results/pointmaze_cpu_$MAZE$GOAL  # relative: the tables name it

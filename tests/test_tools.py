@@ -335,3 +335,16 @@ def test_hilp_probe_end_to_end(datasets, tmp_path):
         text=True,
     )
     assert wrong_maze.returncode == 2 and "another maze" in wrong_maze.stderr
+
+
+def test_constant_push_reaches_a_goal_straight_ahead_and_not_one_behind():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("constant_push", REPO / "benchmark" / "constant_push.py")
+    constant_push = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(constant_push)
+    task = explore.TASKS["pointmaze-tiny-v0"]  # the goal is the cell right of the start
+    reached = constant_push.push(task, np.array([1.0, 0.0], np.float32), seed=0)
+    assert reached is not None and 1 < reached < task.max_episode_steps
+    assert constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None  # into the wall behind
+    assert constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None  # across the corridor
