@@ -1,8 +1,8 @@
 """Does a constant push reach a point maze's goal? A goal that one fixed action reaches measures no exploration: an
-untrained deterministic actor, whose action hardly depends on the state, may already reach it (on pointmaze-medium-v2
-one did, in 3 of 5 evaluation episodes before any update). For every task, each of `--directions` fixed actions on the
-boundary of the action square [-1, 1]^2 (evenly spaced angles, scaled so the larger component is 1) is held for a
-whole episode from each of `--seeds` resets; the table gives the directions that reached the goal in at least one.
+untrained deterministic actor, whose action hardly depends on the state, may already reach it. For every task, each of
+`--directions` fixed actions on the boundary of the action square [-1, 1]^2 (evenly spaced angles, scaled so the larger
+component is 1) is held for a whole episode from each of `--seeds` resets; the table gives the directions that reached
+the goal in at least one.
 
     python benchmark/constant_push.py --tasks pointmaze-medium-v2 pointmaze-medium-v2-2 pointmaze-large-v2
 """
