@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The paper's comparison on its own domain, on this CPU: SUPE, ExPLORe, Online w/ Traj. Skill and Online on
 # antmaze-medium-diverse-v2 with the D4RL ant and the 1M-step data made here by benchmark/ant_data.sh, 3 seeds, one
-# shared scaled-down configuration. Re-running resumes: finished runs are skipped, interrupted ones continue from their
-# checkpoints, so it can span sessions. Outputs docs/results/antmaze_cpu_medium/.
-# A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills RESULTS=/tmp/s/results
+# shared scaled-down configuration, reported; then the HILP pair in the same sweep, and the report again. Re-running
+# resumes: finished runs are skipped, interrupted ones continue from their checkpoints, so it can span sessions.
+# Outputs docs/results/antmaze_cpu_medium/.
+# A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 HILP_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills
+#   HILP_DIR=/tmp/s/hilp RESULTS=/tmp/s/results (HILP=0 leaves out the HILP pair)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
@@ -45,4 +47,27 @@ python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS -
   "Online w/ Traj. Skill=online_traj_skill.py $SKILLS" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
+python tools/report.py --sweep $OUT --out $RESULTS
+# then the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills) in the same sweep folder, and the report again with
+# all six methods: HILP skills once per seed (width 128, batch 256, two seeds at a time), the same online configuration
+[ "${HILP:-1}" = 1 ] || exit 0
+HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_medium}
+HILP_STEPS=${HILP_STEPS:-20000}
+pretrain_hilp() {
+  local folder=$HILP_DIR/seed$1
+  [ -f $folder/skills.pt ] && return
+  mkdir -p $folder
+  (cd $folder && python $REPO/hilp_offline.py --env antmaze-medium-diverse-v2 --ant d4rl --dataset-id $DATASET \
+     --offline-steps $HILP_STEPS --hilp-hidden-dim 128 --hilp-batch-size 256 --total-timesteps 0 --seed $1 \
+     --exp-name skills >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
+}
+pretrain_hilp 1 & pretrain_hilp 2 & wait
+pretrain_hilp 3
+for seed in $SEEDS; do
+  [ -f $HILP_DIR/seed$seed/skills.pt ] || { echo "HILP pretraining failed: $HILP_DIR/seed$seed/log.txt"; exit 1; }
+done
+HILP_SKILLS="--utd-ratio 2 --updates-per-step 4 --hilp-hidden-dim 128 --skill-checkpoint $HILP_DIR/seed{seed}/skills.pt"
+python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
+  "HILP w/ Offline Data=hilp_offline.py $HILP_SKILLS" \
+  "Online w/ HILP Skills=hilp_offline.py $HILP_SKILLS --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS
