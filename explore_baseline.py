@@ -74,6 +74,9 @@ class Args:
     compile: Literal["auto", "yes", "no"] = "auto"
     """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
     one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    matmul_precision: Literal["high", "highest", "medium"] = "high"
+    """float32 matmuls: high = TF32 on NVIDIA GPUs, as JAX (so the official code) runs there, and true float32 on CPU, as
+    JAX there; highest = true float32 everywhere; medium = bfloat16 products summed in float32 (AMX CPUs: README, Speed)"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
     """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end
@@ -997,10 +1000,12 @@ def load_checkpoint(path, args):
     run_dir = f"runs/{checkpoint['run_name']}"
     if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
         fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
+    defaults = vars(Args())  # a flag newer than the checkpoint: the checkpoint's run had its default
     for field, value in vars(args).items():
-        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
+        saved = checkpoint["args"].get(field, defaults[field])
+        if field not in RESUME_MAY_DIFFER and saved != value:
             fail(
-                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
+                f"checkpoint {path} was made with {field}={saved!r}, this run has {field}={value!r}; "
                 "resume with the original run's flags"
             )
     return checkpoint
@@ -1033,6 +1038,7 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    torch.set_float32_matmul_precision(args.matmul_precision)
     # [shared:seeding] end
 
     env = make_env(task)

@@ -42,6 +42,7 @@ import tyro
 REPO = Path(__file__).resolve().parents[1]
 JAX_WORKER = Path(__file__).resolve().parent / "jax_rlpd_worker.py"
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
+Variant = Literal["eager", "compile", "eager-bf16", "compile-bf16"]
 STEP = "all six: one ExPLORe env step's learning"
 # SUPE's high level, once per skill (4 env steps): 4 update calls, each with its RND bonuses and reward-model mask, then
 # one reward-model update, one RND step and one skill sampled; its sizes are the same (29-dim state, 8-dim skill)
@@ -61,8 +62,9 @@ class Args:
     """threads of every worker (1: pinned to the last core; 2: both cores)"""
     utd: List[int] = field(default_factory=lambda: [2, 20])
     """UTD ratios to compare, one campaign each"""
-    variants: List[str] = field(default_factory=lambda: ["eager", "compile"])
-    """torch variants: eager (the default path) and compile (--compile)"""
+    variants: List[Variant] = field(default_factory=lambda: ["eager", "compile"])
+    """torch variants: eager (the default path), compile (--compile yes), and either with a -bf16 suffix
+    (--matmul-precision medium: bfloat16 products, float32 sums)"""
     rounds: int = 6
     """interleaved rounds per campaign (the first dropped)"""
     calls: int = 3
@@ -71,7 +73,7 @@ class Args:
     """critic minibatch (the paper's)"""
     out: str = "docs/benchmarks/vs_jax"
     """output path without extension (.md and .json)"""
-    variant: str = "eager"
+    variant: Variant = "eager"
     """worker: the variant it runs"""
     utd_ratio: int = 20
     """worker: its UTD ratio"""
@@ -91,7 +93,8 @@ def torch_worker(args):
     torch.manual_seed(0)
     agent = explore.RLPDAgent(obs_dim, action_dim, hidden_dim, num_qs, 0.05)
     optimizers = agent.make_optimizers(settings)
-    loss_fns = explore.compile_loss_fns("yes" if args.variant == "compile" else "no", 0)
+    loss_fns = explore.compile_loss_fns("yes" if args.variant.startswith("compile") else "no", 0)
+    torch.set_float32_matmul_precision("medium" if args.variant.endswith("-bf16") else "highest")
     rnd = explore.RND(obs_dim, action_dim, hidden_dim, 2.0)
     rnd_optimizer = torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True)
     reward_model = explore.RewardModel(obs_dim, action_dim, hidden_dim)

@@ -1,0 +1,112 @@
+"""What `--matmul-precision` does to one batched product of the critic ensemble (10 critics, batch 256, 256 -> 256) on
+this machine: time and largest error against a float64 product, for torch at each setting and, with `--jax-python`,
+for JAX's float32 einsum at its precision settings (XLA's CPU backend may ignore them; the error column shows it).
+
+    python benchmark/matmul_precision.py --jax-python JAXVENV/bin/python   # writes docs/benchmarks/matmul_precision.md
+"""
+
+import os
+import platform
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import tyro
+
+# run by the JAX python: prints one "precision ms max_error" line per setting
+JAX_SNIPPET = """
+import time, sys, numpy as np, jax, jax.numpy as jnp
+a, b = (np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32) for seed in (0, 1))
+exact = np.einsum("eij,ejk->eik", a.astype(np.float64), b.astype(np.float64))
+for precision in ("highest", "float32", "tensorfloat32", "bfloat16"):
+    product = jax.jit(lambda x, y: jnp.einsum("eij,ejk->eik", x, y, precision=precision))
+    x, y = jnp.asarray(a), jnp.asarray(b)
+    for _ in range(5):
+        product(x, y).block_until_ready()
+    start = time.perf_counter()
+    for _ in range(int(sys.argv[1])):
+        product(x, y).block_until_ready()
+    ms = (time.perf_counter() - start) / int(sys.argv[1]) * 1e3
+    print(precision, ms, float(np.abs(np.asarray(product(x, y)) - exact).max()))
+"""
+
+
+@dataclass
+class Args:
+    jax_python: Optional[str] = None
+    """the python of a venv with jax (benchmark/jax_rlpd_worker.py says how to make one); left out: torch only"""
+    calls: int = 200
+    """products timed per setting"""
+    out: str = "docs/benchmarks/matmul_precision.md"
+    """the output table"""
+
+
+def torch_rows(calls):
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(1)
+    a, b = (np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32) for seed in (0, 1))
+    exact = np.einsum("eij,ejk->eik", a.astype(np.float64), b.astype(np.float64))
+    x, y = torch.from_numpy(a), torch.from_numpy(b)
+    rows = []
+    for precision in ("highest", "high", "medium"):
+        torch.set_float32_matmul_precision(precision)
+        for _ in range(5):
+            torch.bmm(x, y)
+        start = time.perf_counter()
+        for _ in range(calls):
+            torch.bmm(x, y)
+        ms = (time.perf_counter() - start) / calls * 1e3
+        rows.append(
+            (
+                f"torch {torch.__version__}",
+                f"`--matmul-precision {precision}`",
+                ms,
+                np.abs(torch.bmm(x, y).numpy() - exact).max(),
+            )
+        )
+    torch.set_float32_matmul_precision("highest")
+    return rows
+
+
+def main(args):
+    rows = torch_rows(args.calls)
+    if args.jax_python:
+        env = {**os.environ, "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
+        result = subprocess.run([args.jax_python, "-c", JAX_SNIPPET, str(args.calls)], env=env, capture_output=True, text=True)
+        if result.returncode:
+            raise SystemExit(f"error: the JAX snippet failed: {result.stderr.strip().splitlines()[-1]}")
+        version = subprocess.run([args.jax_python, "-c", "import jax; print(jax.__version__)"], capture_output=True, text=True)
+        for line in result.stdout.split("\n"):
+            if line.strip():
+                precision, ms, error = line.split()
+                rows.append((f"jax {version.stdout.strip()}", f'`precision="{precision}"`', float(ms), float(error)))
+    flags = (
+        [line for line in open("/proc/cpuinfo").read().split("\n") if line.startswith("flags")][:1]
+        if os.path.exists("/proc/cpuinfo")
+        else []
+    )
+    amx = "yes" if flags and "amx_bf16" in flags[0] else "no"
+    command = "python benchmark/matmul_precision.py" + (" --jax-python JAXVENV/bin/python" if args.jax_python else "")
+    lines = [
+        "# One critic-ensemble product (10 x [256, 256] @ [256, 256], float32 inputs) at each precision setting, one thread",
+        "",
+        f"`{command}`",
+        "",
+        f"{platform.machine()}, {os.cpu_count()} CPUs, AMX bf16: {amx}; {args.calls} products per setting. Error: the "
+        "largest absolute difference from the float64 product (its entries have a standard deviation of 16).",
+        "",
+        "| library | setting | ms per product | max error |",
+        "|-|-|-|-|",
+        *(f"| {library} | {setting} | {ms:.3f} | {error:.1e} |" for library, setting, ms, error in rows),
+    ]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
