@@ -76,9 +76,10 @@ class Args:
     compile: Literal["auto", "yes", "no"] = "auto"
     """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
     one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
-    matmul_precision: Literal["high", "highest", "medium"] = "high"
-    """float32 matmuls: high = TF32 on NVIDIA GPUs, as JAX (so the official code) runs there, and true float32 on CPU, as
-    JAX there; highest = true float32 everywhere; medium = bfloat16 products summed in float32 (AMX CPUs: README, Speed)"""
+    matmul_precision: Literal["tf32", "float32", "bf16"] = "tf32"
+    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA Ampere+ GPUs, float32
+    on CPU, as JAX (so the official code) computes by default; float32 = float32 everywhere; bf16 = bfloat16 products
+    summed in float32 on CPUs with bf16 support (fastest with AMX: README, Speed; elsewhere float32), TF32 on GPUs"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
     """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
     # [shared:args-common] end
@@ -390,6 +391,16 @@ def compile_loss_fns(setting, update_calls):
         return critic_loss_fn, actor_loss_fn
     print("the losses are compiled at the first update (about a minute the first time; --compile no runs eager)")
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
+
+
+def set_matmul_precision(setting, device):
+    """`--matmul-precision` for torch: TF32 on an NVIDIA GPU (cuBLAS, and cuDNN for the GRUs) unless float32 is asked
+    for; on a CPU float32 unless bf16 is (torch's own `high` would hand TF32 to oneDNN on CPUs with AMX-FP16)."""
+    if device.type == "cuda":
+        torch.set_float32_matmul_precision("highest" if setting == "float32" else "high")
+        torch.backends.cudnn.allow_tf32 = setting != "float32"
+    else:
+        torch.set_float32_matmul_precision("medium" if setting == "bf16" else "highest")
 
 
 # [shared:rlpd-agent] end
@@ -1114,6 +1125,7 @@ RESUME_MAY_DIFFER = {
     "capture_video",
     "save_model",
     "compile",
+    "matmul_precision",
     "cuda",
 }
 
@@ -1144,12 +1156,10 @@ def load_checkpoint(path, args):
     run_dir = f"runs/{checkpoint['run_name']}"
     if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
         fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
-    defaults = vars(Args())  # a flag newer than the checkpoint: the checkpoint's run had its default
     for field, value in vars(args).items():
-        saved = checkpoint["args"].get(field, defaults[field])
-        if field not in RESUME_MAY_DIFFER and saved != value:
+        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
             fail(
-                f"checkpoint {path} was made with {field}={saved!r}, this run has {field}={value!r}; "
+                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
                 "resume with the original run's flags"
             )
     return checkpoint
@@ -1222,7 +1232,7 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    torch.set_float32_matmul_precision(args.matmul_precision)
+    set_matmul_precision(args.matmul_precision, device)
     # [shared:seeding] end
 
     env = make_env(task)

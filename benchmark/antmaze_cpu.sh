@@ -49,7 +49,8 @@ python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS -
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS
 # then the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills) in the same sweep folder, and the report again with
-# all six methods: HILP skills once per seed (width 128, batch 256, two seeds at a time), the same online configuration
+# all six methods: HILP skills once per seed (width 128, batch 256, two seeds at a time, checkpointed every 2k steps
+# and resumed), the same online configuration
 [ "${HILP:-1}" = 1 ] || exit 0
 HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_medium}
 HILP_STEPS=${HILP_STEPS:-20000}
@@ -57,12 +58,14 @@ pretrain_hilp() {
   local folder=$HILP_DIR/seed$1
   [ -f $folder/skills.pt ] && return
   mkdir -p $folder
-  (cd $folder && python $REPO/hilp_offline.py --env antmaze-medium-diverse-v2 --ant d4rl --dataset-id $DATASET \
+  (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
+   python $REPO/hilp_offline.py --env antmaze-medium-diverse-v2 --ant d4rl --dataset-id $DATASET \
      --offline-steps $HILP_STEPS --hilp-hidden-dim 128 --hilp-batch-size 256 --total-timesteps 0 --seed $1 \
-     --exp-name skills >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
+     --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
+   cp runs/*/skills.pt .) || true  # reported below
 }
 pretrain_hilp 1 & pretrain_hilp 2 & wait
-pretrain_hilp 3
+OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores
 for seed in $SEEDS; do
   [ -f $HILP_DIR/seed$seed/skills.pt ] || { echo "HILP pretraining failed: $HILP_DIR/seed$seed/log.txt"; exit 1; }
 done

@@ -1,6 +1,7 @@
 """What `--matmul-precision` does to one batched product of the critic ensemble (10 critics, batch 256, 256 -> 256) on
-this machine: time and largest error against a float64 product, for torch at each setting and, with `--jax-python`,
-for JAX's float32 einsum at its precision settings (XLA's CPU backend may ignore them; the error column shows it).
+this machine: time and largest error against a float64 product, for the scripts' three settings (explore_baseline.py's
+`set_matmul_precision`, on CPU) and, with `--jax-python`, for JAX's float32 einsum at its three precision levels
+(`default` is what the official code uses; XLA's CPU backend may ignore them, and the error column shows whether).
 
     python benchmark/matmul_precision.py --jax-python JAXVENV/bin/python   # writes docs/benchmarks/matmul_precision.md
 """
@@ -15,12 +16,14 @@ from typing import Optional
 
 import tyro
 
+REPO = Path(__file__).resolve().parents[1]
+
 # run by the JAX python: prints one "precision ms max_error" line per setting
 JAX_SNIPPET = """
 import time, sys, numpy as np, jax, jax.numpy as jnp
 a, b = (np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32) for seed in (0, 1))
 exact = np.einsum("eij,ejk->eik", a.astype(np.float64), b.astype(np.float64))
-for precision in ("highest", "float32", "tensorfloat32", "bfloat16"):
+for precision in ("default", "high", "highest"):
     product = jax.jit(lambda x, y: jnp.einsum("eij,ejk->eik", x, y, precision=precision))
     x, y = jnp.asarray(a), jnp.asarray(b)
     for _ in range(5):
@@ -44,31 +47,30 @@ class Args:
 
 
 def torch_rows(calls):
+    import importlib.util
+
     import numpy as np
     import torch
 
+    spec = importlib.util.spec_from_file_location("explore_baseline", REPO / "explore_baseline.py")
+    explore = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(explore)
     torch.set_num_threads(1)
     a, b = (np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32) for seed in (0, 1))
     exact = np.einsum("eij,ejk->eik", a.astype(np.float64), b.astype(np.float64))
     x, y = torch.from_numpy(a), torch.from_numpy(b)
-    rows = []
-    for precision in ("highest", "high", "medium"):
-        torch.set_float32_matmul_precision(precision)
+    rows, before = [], torch.get_float32_matmul_precision()
+    for setting in ("tf32", "float32", "bf16"):
+        explore.set_matmul_precision(setting, torch.device("cpu"))
         for _ in range(5):
             torch.bmm(x, y)
         start = time.perf_counter()
         for _ in range(calls):
             torch.bmm(x, y)
         ms = (time.perf_counter() - start) / calls * 1e3
-        rows.append(
-            (
-                f"torch {torch.__version__}",
-                f"`--matmul-precision {precision}`",
-                ms,
-                np.abs(torch.bmm(x, y).numpy() - exact).max(),
-            )
-        )
-    torch.set_float32_matmul_precision("highest")
+        error = np.abs(torch.bmm(x, y).numpy() - exact).max()
+        rows.append((f"torch {torch.__version__}", f"`--matmul-precision {setting}`", ms, error))
+    torch.set_float32_matmul_precision(before)
     return rows
 
 
@@ -78,7 +80,7 @@ def main(args):
         env = {**os.environ, "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
         result = subprocess.run([args.jax_python, "-c", JAX_SNIPPET, str(args.calls)], env=env, capture_output=True, text=True)
         if result.returncode:
-            raise SystemExit(f"error: the JAX snippet failed: {result.stderr.strip().splitlines()[-1]}")
+            raise SystemExit(f"error: the JAX snippet failed: {(result.stderr.strip().splitlines() or ['no output'])[-1]}")
         version = subprocess.run([args.jax_python, "-c", "import jax; print(jax.__version__)"], capture_output=True, text=True)
         for line in result.stdout.split("\n"):
             if line.strip():
@@ -89,15 +91,16 @@ def main(args):
         if os.path.exists("/proc/cpuinfo")
         else []
     )
-    amx = "yes" if flags and "amx_bf16" in flags[0] else "no"
+    has = {flag: "yes" if flags and flag in flags[0].split() else "no" for flag in ("amx_bf16", "amx_fp16")}
     command = "python benchmark/matmul_precision.py" + (" --jax-python JAXVENV/bin/python" if args.jax_python else "")
     lines = [
         "# One critic-ensemble product (10 x [256, 256] @ [256, 256], float32 inputs) at each precision setting, one thread",
         "",
         f"`{command}`",
         "",
-        f"{platform.machine()}, {os.cpu_count()} CPUs, AMX bf16: {amx}; {args.calls} products per setting. Error: the "
-        "largest absolute difference from the float64 product (its entries have a standard deviation of 16).",
+        f"{platform.machine()}, {os.cpu_count()} CPUs, amx_bf16: {has['amx_bf16']}, amx_fp16: {has['amx_fp16']}; "
+        f"{args.calls} products per setting. Error: the largest absolute difference from the float64 product (its "
+        "entries have a standard deviation of 16).",
         "",
         "| library | setting | ms per product | max error |",
         "|-|-|-|-|",

@@ -64,7 +64,7 @@ class Args:
     """UTD ratios to compare, one campaign each"""
     variants: List[Variant] = field(default_factory=lambda: ["eager", "compile"])
     """torch variants: eager (the default path), compile (--compile yes), and either with a -bf16 suffix
-    (--matmul-precision medium: bfloat16 products, float32 sums)"""
+    (--matmul-precision bf16: bfloat16 products, float32 sums; without it the default, float32 on CPU)"""
     rounds: int = 6
     """interleaved rounds per campaign (the first dropped)"""
     calls: int = 3
@@ -94,7 +94,7 @@ def torch_worker(args):
     agent = explore.RLPDAgent(obs_dim, action_dim, hidden_dim, num_qs, 0.05)
     optimizers = agent.make_optimizers(settings)
     loss_fns = explore.compile_loss_fns("yes" if args.variant.startswith("compile") else "no", 0)
-    torch.set_float32_matmul_precision("medium" if args.variant.endswith("-bf16") else "highest")
+    explore.set_matmul_precision("bf16" if args.variant.endswith("-bf16") else "tf32", torch.device("cpu"))
     rnd = explore.RND(obs_dim, action_dim, hidden_dim, 2.0)
     rnd_optimizer = torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True)
     reward_model = explore.RewardModel(obs_dim, action_dim, hidden_dim)

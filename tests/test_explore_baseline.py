@@ -135,20 +135,6 @@ def test_mismatched_checkpoint_is_refused(datasets, tmp_path):
     assert "hidden_dim=32" in result.stderr and "hidden_dim=64" in result.stderr
 
 
-def test_a_checkpoint_older_than_a_flag_resumes_at_the_flags_default(datasets, tmp_path):
-    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 100]
-    run_script("explore_baseline.py", *args, cwd=tmp_path)
-    checkpoint = only_run(tmp_path) / "checkpoint.pt"
-    state = torch.load(checkpoint, weights_only=False)
-    del state["args"]["matmul_precision"]  # as written before the flag existed, when every run had its default
-    torch.save(state, checkpoint)
-    other = run_script("explore_baseline.py", *args, "--matmul-precision", "medium", "--resume", checkpoint, cwd=tmp_path,
-                       check=False)  # fmt: skip
-    assert other.returncode == 2 and "matmul_precision='high'" in other.stderr, other.stderr
-    resumed = run_script("explore_baseline.py", *args, "--resume", checkpoint, cwd=tmp_path)
-    assert "resumed " in resumed.stdout
-
-
 def test_nonfinite_loss_stops_with_a_checkpoint(datasets, tmp_path):
     result = explore_tiny(datasets, "--q-lr", 1e25, cwd=tmp_path, check=False)
     assert result.returncode == 2 and "Traceback" not in result.stderr
@@ -214,25 +200,28 @@ class Settings:
     policy_lr = q_lr = alpha_lr = 3e-4
 
 
-def test_the_default_matmul_precision_is_true_float32_on_cpu():
-    """--matmul-precision high (the default) asks for TF32 on NVIDIA GPUs; on a CPU it must leave the update bitwise
-    the same as highest (true float32, as the JAX reference computes there)."""
+def test_the_default_matmul_precision_is_float32_on_cpu_and_bf16_is_not():
+    """--matmul-precision tf32 (the default) means TF32 on NVIDIA GPUs only: a CPU update must be bitwise that of
+    float32, as the JAX reference computes there. bf16 must change it where the CPU has bfloat16 support, which
+    shows the comparison can see a change."""
 
     class PaperBatch(Settings):
         batch_size = 256
 
-    updated = {}
+    cpu, before, updated = torch.device("cpu"), torch.get_float32_matmul_precision(), {}
     try:
-        for precision in ("highest", "high"):
-            torch.set_float32_matmul_precision(precision)
+        for setting in ("float32", "tf32", "bf16"):
+            explore.set_matmul_precision(setting, cpu)
             torch.manual_seed(0)
             agent = explore.RLPDAgent(29, 8, 256, Settings.num_qs, 0.05)
             batch = fake_batch(PaperBatch.utd_ratio * PaperBatch.batch_size, 29, 8)
             explore.rlpd_update(agent, agent.make_optimizers(PaperBatch), batch, PaperBatch)
-            updated[precision] = [p.detach().clone() for p in agent.parameters()]
+            updated[setting] = [p.detach().clone() for p in agent.parameters()]
     finally:
-        torch.set_float32_matmul_precision("highest")
-    assert all(torch.equal(a, b) for a, b in zip(updated["highest"], updated["high"]))
+        torch.set_float32_matmul_precision(before)
+    assert all(torch.equal(a, b) for a, b in zip(updated["float32"], updated["tf32"]))
+    if torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        assert not all(torch.equal(a, b) for a, b in zip(updated["float32"], updated["bf16"]))
 
 
 def test_utd_schedule_steps_critic_utd_times_and_actor_once():
