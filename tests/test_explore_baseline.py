@@ -1,6 +1,7 @@
 """explore_baseline.py: end to end on the tiny mazes (the update path runs), and unit tests of the parts that can be
 silently wrong (batch composition, UTD schedule, target critics, relabelling, log-probs, resume, reproducibility)."""
 
+import copy
 import math
 import shutil
 
@@ -435,6 +436,26 @@ def test_compiled_runs_are_reproducible(datasets, tmp_path):
         runs.append({tag: values for tag, values in scalars.items() if tag not in TIMING_TAGS})
     assert len(runs[0]["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in runs[0]["losses/qf_loss"])
     assert runs[0] == runs[1]
+
+
+def test_compiled_updates_compute_what_eager_updates_do():
+    """Ten update calls from the same start with the same random numbers (Inductor's fallback_random draws them as
+    eager does): the compiled losses must give the eager losses and weights, up to float rounding."""
+    torch.manual_seed(0)
+    start = explore.RLPDAgent(5, 3, 16, Settings.num_qs, 0.05)
+    batches = [fake_batch(Settings.utd_ratio * Settings.batch_size) for _ in range(10)]
+    trained = {}
+    with torch._inductor.config.patch(fallback_random=True):
+        for setting in ("no", "yes"):
+            agent = copy.deepcopy(start)
+            optimizers, loss_fns = agent.make_optimizers(Settings), explore.compile_loss_fns(setting, 0)
+            torch.manual_seed(1)
+            losses = [explore.rlpd_update(agent, optimizers, batch, Settings, loss_fns) for batch in batches]
+            trained[setting] = agent, [value for out in losses for value in (out["qf_loss"].item(), out["actor_loss"].item())]
+    (eager, eager_losses), (compiled, compiled_losses) = trained["no"], trained["yes"]
+    assert compiled_losses == pytest.approx(eager_losses, rel=1e-4, abs=1e-5)
+    for mine, theirs in zip(compiled.state_dict().values(), eager.state_dict().values()):
+        assert torch.allclose(mine, theirs, rtol=1e-3, atol=1e-4)
 
 
 def test_auto_compiles_only_runs_long_enough_to_repay_it():
