@@ -2,11 +2,13 @@
 # AntMaze data on the D4RL ant, made on this machine: the directional expert in two stages (OGBench's SAC recipe on the
 # open floor, 400k steps, about 1.7 h of one core; then 150k steps inside the medium maze on the data generator's own
 # commands, about 40 min; an interrupted stage resumes from its checkpoint), its check table, then 1M transitions of
-# antmaze-medium-diverse data steered by it. Outputs: assets/ant_expert.pt, docs/benchmarks/ant_expert.md, and the
-# Minari dataset local/antmaze/medium-diverse-d4rl-ant-v0 under $MINARI_DATASETS_PATH (default runs/datasets).
+# antmaze-$MAZE-diverse data steered by it (MAZE=medium by default, or large). Outputs: assets/ant_expert.pt,
+# docs/benchmarks/ant_expert.md, and the Minari dataset local/antmaze/$MAZE-diverse-d4rl-ant-v0 under
+# $MINARI_DATASETS_PATH (default runs/datasets).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$PWD/runs/datasets}
+MAZE=${MAZE:-medium}
 resume() { [ -f "$1/checkpoint.pt" ] && echo --resume || true; }
 if [ ! -f runs/ant_expert/actor.pt ]; then
     python tools/train_ant_expert.py --out-dir runs/ant_expert $(resume runs/ant_expert)
@@ -18,4 +20,4 @@ if [ ! -f runs/ant_expert_maze/actor.pt ]; then  # starts from the first stage's
 fi
 cp runs/ant_expert_maze/actor.pt assets/ant_expert.pt
 python tools/check_ant_expert.py --expert assets/ant_expert.pt --episodes 50 --out docs/benchmarks/ant_expert.md
-python tools/make_maze_dataset.py --env antmaze-medium-diverse-v2 --expert assets/ant_expert.pt
+python tools/make_maze_dataset.py --env antmaze-$MAZE-diverse-v2 --expert assets/ant_expert.pt

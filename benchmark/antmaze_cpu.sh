@@ -3,7 +3,9 @@
 # antmaze-medium-diverse-v2 with the D4RL ant and the 1M-step data made here by benchmark/ant_data.sh, 3 seeds, one
 # shared scaled-down configuration, reported; then the HILP pair in the same sweep, and the report again. Re-running
 # resumes: finished runs are skipped, interrupted ones continue from their checkpoints, so it can span sessions.
-# Outputs docs/results/antmaze_cpu_medium/.
+# Outputs docs/results/antmaze_cpu_<maze><goal>/.
+#   MAZE=large bash benchmark/antmaze_cpu.sh   # antmaze-large-diverse-v2 on its own data and skills
+#   GOAL=-2 bash benchmark/antmaze_cpu.sh      # SUPE's other goals: the same data and the maze's skills
 # A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 HILP_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills
 #   HILP_DIR=/tmp/s/hilp RESULTS=/tmp/s/results (HILP=0 leaves out the HILP pair)
 set -euo pipefail
@@ -11,16 +13,19 @@ cd "$(dirname "$0")/.."
 REPO=$PWD
 export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
 export OMP_NUM_THREADS=1
-TASKS=${TASKS:-antmaze-medium-diverse-v2}
+MAZE=${MAZE:-medium}
+GOAL=${GOAL:-}  # SUPE's goal variants -2/-3/-4; empty: D4RL's goal
+ENV=antmaze-$MAZE-diverse-v2  # the data's task name: the data and the skills are goal-agnostic
+TASKS=${TASKS:-$ENV$GOAL}
 SEEDS="1 2 3"
 STEPS=${STEPS:-150000}  # env steps per run
 OFFLINE_STEPS=${OFFLINE_STEPS:-50000}  # VAE pretraining steps per seed
-OUT=${OUT:-$REPO/runs/antmaze_cpu_medium}
-SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_medium}  # outside the sweep folder, which the report reads
-RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_medium}
-DATASET=local/antmaze/medium-diverse-d4rl-ant-v0
+OUT=${OUT:-$REPO/runs/antmaze_cpu_$MAZE$GOAL}
+SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_$MAZE}  # outside the sweep folder (the report reads it); every goal's
+RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_$MAZE$GOAL}
+DATASET=local/antmaze/$MAZE-diverse-d4rl-ant-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
-  bash benchmark/ant_data.sh
+  MAZE=$MAZE bash benchmark/ant_data.sh
 # VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
 # checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads)
 pretrain() {
@@ -28,7 +33,7 @@ pretrain() {
   [ -f $folder/skills.pt ] && return
   mkdir -p $folder
   (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
-   python $REPO/supe.py --env antmaze-medium-diverse-v2 --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
+   python $REPO/supe.py --env $ENV --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
      --vae-hidden-dim 128 --total-timesteps 0 --seed $1 --exp-name skills --checkpoint-frequency 5000 \
      ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
 }
@@ -52,14 +57,14 @@ python tools/report.py --sweep $OUT --out $RESULTS
 # all six methods: HILP skills once per seed (width 128, batch 256, two seeds at a time, checkpointed every 2k steps
 # and resumed), the same online configuration
 [ "${HILP:-1}" = 1 ] || exit 0
-HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_medium}
+HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_$MAZE}
 HILP_STEPS=${HILP_STEPS:-20000}
 pretrain_hilp() {
   local folder=$HILP_DIR/seed$1
   [ -f $folder/skills.pt ] && return
   mkdir -p $folder
   (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
-   python $REPO/hilp_offline.py --env antmaze-medium-diverse-v2 --ant d4rl --dataset-id $DATASET \
+   python $REPO/hilp_offline.py --env $ENV --ant d4rl --dataset-id $DATASET \
      --offline-steps $HILP_STEPS --hilp-hidden-dim 128 --hilp-batch-size 256 --total-timesteps 0 --seed $1 \
      --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
    cp runs/*/skills.pt .) || true  # reported below
