@@ -104,6 +104,13 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     first, resumed = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
     assert "--resume" not in first and resumed == first + f" --resume {runs[1].checkpoint()}"
     assert runs[1].state() == "done" and (out / "Online" / "method.txt").read_text() == "Online\n"
+    # each start records the code that ran it: the checkout's commit, marked if a tracked file was changed
+    git = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+    changed = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+                             capture_output=True, text=True).stdout.strip()  # fmt: skip
+    version = git.stdout.strip() + (" with uncommitted changes" if changed else "") if git.returncode == 0 else "unknown"
+    code = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "code.txt").read_text().splitlines()
+    assert len(code) == 2 and all(line.startswith(version) for line in code), code
     # the same folders with other flags: refused with one line, nothing reruns; another checkpoint frequency is fine
     commands = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
     changed = subprocess.run([*command[:-2], f"--extra={TINY_EXPLORE} --learning-starts 50"], cwd=tmp_path,
@@ -147,11 +154,16 @@ def test_report_on_a_fake_sweep(tmp_path):
                 write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
     write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
     (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")  # the runner's label of the folder Slow
+    for code_file in sweep.glob("*/*/seed*/"):
+        (code_file / "code.txt").write_text(("c" if code_file.name == "seed9" else "a") * 40 + "\n")
+    (sweep / "Slow" / "task-b" / "seed2" / "code.txt").write_text("a" * 40 + "\n" + "b" * 40 + " with uncommitted changes\n")
     out = tmp_path / "out"
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "200"]
     subprocess.run([*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True)
     table = (out / "first_goal.md").read_text()
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
+    # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
+    assert "; code: aaaaaaaaaa (12 runs), bbbbbbbbbb with uncommitted changes (1 run)." in table.splitlines()[0]
     aggregate = (out / "aggregate.md").read_text()
     assert (
         "| Fast | 0.75 [" in aggregate and "| Slow w/ Data | 0.25 [" in aggregate

@@ -9,8 +9,9 @@ from their checkpoint, so the same command can be repeated until the sweep is co
     python tools/benchmark.py ... --slurm --slurm-partition gpu      # the same runs as a SLURM array
 
 Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command lines (command.txt: the first, then one per
-restart), its output (log.txt), its TensorBoard folder (runs/<run name>/) and, once it exited cleanly, a `done` marker;
-<out>/<method>/method.txt keeps the method's label for the report.
+restart), its output (log.txt), the commit of the code that ran it (code.txt, one line per start: a sweep that spans
+sessions may span commits; tools/report.py lists them), its TensorBoard folder (runs/<run name>/) and, once it exited
+cleanly, a `done` marker; <out>/<method>/method.txt keeps the method's label for the report.
 """
 
 import glob
@@ -120,6 +121,17 @@ def expand(args):
     return runs
 
 
+def code_version():
+    """The commit of the scripts' checkout, marked when a file it tracks was changed since."""
+    git = ["git", "-C", str(REPO)]
+    try:
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        changes = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    return commit + (" with uncommitted changes" if changes.stdout.strip() else "")
+
+
 def execute(run, threads_per_run=1):
     """Run (or resume) one run in its folder; write `done` when it exits cleanly. Returns the exit code."""
     os.makedirs(run.folder, exist_ok=True)
@@ -129,6 +141,8 @@ def execute(run, threads_per_run=1):
         argv += ["--resume", os.path.abspath(checkpoint)]
     with open(os.path.join(run.folder, "command.txt"), "a") as file:  # the first line is the original command
         file.write(shlex.join(argv) + "\n")
+    with open(os.path.join(run.folder, "code.txt"), "a") as file:
+        file.write(code_version() + "\n")
     Path(run.folder, "..", "..", "method.txt").write_text(run.method + "\n")  # the label, for the report's legend
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
     with open(os.path.join(run.folder, "log.txt"), "a") as log:

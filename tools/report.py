@@ -84,6 +84,7 @@ def load_sweep(sweep, include_unfinished=False):
         label_file = os.path.join(sweep, method, "method.txt")  # the runner's label ("Online w/ HILP Skills")
         method = Path(label_file).read_text().strip() if os.path.exists(label_file) else method
         scalars = read_scalars(run_dirs[-1])
+        code_file = os.path.join(seed_dir, "code.txt")  # the runner's record of the commits that ran it
         if "eval/success_rate" not in scalars:
             continue
         steps, success = map(np.array, zip(*scalars["eval/success_rate"]))
@@ -91,6 +92,7 @@ def load_sweep(sweep, include_unfinished=False):
         results.setdefault((method, task), []).append({
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
             "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]),
+            "code": set(Path(code_file).read_text().split("\n")[:-1]) if os.path.exists(code_file) else set(),
         })  # fmt: skip
     return results, unfinished
 
@@ -359,6 +361,19 @@ def write_aggregates(rows, out, header, resamples, seed):
     return aggregate, improvement
 
 
+def code_versions(results):
+    """The "; code: <commit> (N runs), ..." of the status line, from the runner's code.txt files: which code made the runs."""
+    counts = {}
+    for runs in results.values():
+        for run in runs:
+            for version in run["code"]:
+                counts[version] = counts.get(version, 0) + 1
+    listed = ", ".join(
+        f"{version[:10]}{version[40:]} ({count} run{'s' * (count != 1)})" for version, count in sorted(counts.items())
+    )
+    return f"; code: {listed}" if listed else ""
+
+
 def report_sweep(args, rng):
     """The outputs that need the runs: curves, first_goal.md, runs.csv and summary.csv; returns (summary rows, status,
     first-goal table)."""
@@ -375,7 +390,7 @@ def report_sweep(args, rng):
         plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
     status = f"{len(rows)} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
-    status += missing_tasks(rows)
+    status += missing_tasks(rows) + code_versions(results)
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
         file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
                    "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds (with "
