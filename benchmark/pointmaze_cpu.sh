@@ -21,7 +21,7 @@ DATASET=local/pointmaze/$MAZE-planner-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   python tools/make_maze_dataset.py --env pointmaze-$MAZE-v2 --num-steps 1000000 --dataset-id $DATASET
 # skills once per seed, shared by the two methods that use them (the paper's protocol) and by every goal of the maze;
-# the VAE and the HILP pretraining of a seed run side by side, one core each
+# the VAE and the HILP pretraining of a seed run side by side, one core each, checkpointed every 2k steps and resumed
 for seed in $SEEDS; do
   for family in supe hilp_offline; do
     folder=$SKILLS_DIR/$family/seed$seed
@@ -29,8 +29,10 @@ for seed in $SEEDS; do
     mkdir -p $folder
     if [ $family = supe ]; then flags="--offline-steps 20000 --vae-hidden-dim 64"; else
       flags="--offline-steps 20000 --hilp-hidden-dim 128 --hilp-batch-size 256"; fi
-    (cd $folder && python $REPO/$family.py --env pointmaze-$MAZE-v2 --dataset-id $DATASET $flags --total-timesteps 0 \
-       --seed $seed --exp-name skills > log.txt 2>&1 && cp runs/*/skills.pt skills.pt) &
+    (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
+     python $REPO/$family.py --env pointmaze-$MAZE-v2 --dataset-id $DATASET $flags --total-timesteps 0 --seed $seed \
+       --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
+     cp runs/*/skills.pt skills.pt) &
   done
   wait
 done
