@@ -271,6 +271,22 @@ def test_identical_censored_samples_tie_with_the_best():
     assert not report.differs(np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0]))
 
 
+def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():
+    report = load_tool("report")
+
+    def runs(method, *first_goals, length=150_000):
+        return [{"first_goal": goal, "length": length} for goal in first_goals]
+
+    rng = np.random.default_rng(0)
+    finished = {("A", "t"): runs("A", 30_000, 32_000), ("B", "t"): runs("B", None, None)}  # B never: 150k, a bound
+    row = report.first_goal_table(finished, ["A", "B"], ["t"], 100, rng)[-1]
+    assert row.startswith("| t | **31,000 [") and "| >150,000 [150,000, 150,000] |" in row
+    # B still running at 15k env steps without a goal: it may yet beat A or not, so the row ranks nobody
+    running = {("A", "t"): runs("A", 30_000, 32_000), ("B", "t"): runs("B", None, None, length=15_000)}
+    row = report.first_goal_table(running, ["A", "B"], ["t"], 100, rng)[-1]
+    assert "**" not in row and ">15,000" in row
+
+
 def import_probe():
     import importlib.util
 

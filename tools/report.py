@@ -140,7 +140,13 @@ def first_goal_table(results, methods, tasks, resamples, rng):
             samples[method] = [(r["first_goal"] if r["first_goal"] is not None else r["length"], r["first_goal"] is None)
                                for r in runs]  # fmt: skip
         means = {m: np.mean([v for v, _ in s]) for m, s in samples.items() if s}
-        best = min(means, key=means.get) if means else None
+        # a run that never reached the goal counts as its length, a lower bound; the row can be ranked only when every
+        # such run is longer than every first goal (always so for finished runs of one length; an unfinished run may
+        # not be yet): otherwise nothing is bold
+        reached = [v for s in samples.values() for v, censored in s if not censored]
+        bounds = [v for s in samples.values() for v, censored in s if censored]
+        ranked = not reached or not bounds or min(bounds) >= max(reached)
+        best = min(means, key=means.get) if means and ranked else None
         cells = []
         for method in methods:
             if not samples[method]:
@@ -150,6 +156,9 @@ def first_goal_table(results, methods, tasks, resamples, rng):
             mean, low, high = bootstrap_mean_ci(values, resamples, rng)
             censored = ">" if any(c for _, c in samples[method]) else ""
             text = f"{censored}{mean:,.0f} [{low:,.0f}, {high:,.0f}]"
+            if best is None:
+                cells.append(text)
+                continue
             best_values = np.array([v for v, _ in samples[best]], dtype=float)
             same_as_best = method == best or (len(values) > 1 and len(best_values) > 1 and not differs(values, best_values))
             cells.append(f"**{text}**" if same_as_best else text)
@@ -396,7 +405,8 @@ def report_sweep(args, rng):
                    "Env steps to the first goal-reaching training episode, mean [95% bootstrap CI] over seeds (with "
                    "few seeds the interval is about their range); > marks runs that never reached it (counted as the "
                    "run length); bold: best or not different from "
-                   "it (Welch t-test, p = 0.05).\n\n" + "\n".join(table) + "\n")  # fmt: skip
+                   "it (Welch t-test, p = 0.05; no bold in a row where a run that has not reached the goal is shorter "
+                   "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate"])
