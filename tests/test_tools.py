@@ -157,13 +157,17 @@ def test_report_on_a_fake_sweep(tmp_path):
     for code_file in sweep.glob("*/*/seed*/"):
         (code_file / "code.txt").write_text(("c" if code_file.name == "seed9" else "a") * 40 + "\n")
     (sweep / "Slow" / "task-b" / "seed2" / "code.txt").write_text("a" * 40 + "\n" + "b" * 40 + " with uncommitted changes\n")
+    (sweep / "Slow" / "task-b" / "seed1" / "code.txt").write_text("unknown (not a git checkout)\n")
     out = tmp_path / "out"
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "200"]
     subprocess.run([*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True)
     table = (out / "first_goal.md").read_text()
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
     # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
-    assert "; code: aaaaaaaaaa (12 runs), bbbbbbbbbb with uncommitted changes (1 run)." in table.splitlines()[0]
+    assert (
+        "; code: aaaaaaaaaa (11 runs), bbbbbbbbbb with uncommitted changes (1 run), unknown (not a git checkout) (1 run)."
+        in table.splitlines()[0]
+    )
     aggregate = (out / "aggregate.md").read_text()
     assert (
         "| Fast | 0.75 [" in aggregate and "| Slow w/ Data | 0.25 [" in aggregate

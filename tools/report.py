@@ -377,9 +377,12 @@ def code_versions(results):
         for run in runs:
             for version in run["code"]:
                 counts[version] = counts.get(version, 0) + 1
-    listed = ", ".join(
-        f"{version[:10]}{version[40:]} ({count} run{'s' * (count != 1)})" for version, count in sorted(counts.items())
-    )
+
+    def short(version):  # a commit to its first 10 digits, keeping "with uncommitted changes"; "unknown (...)" as is
+        commit, _, rest = version.partition(" ")
+        return (commit[:10] if len(commit) == 40 else commit) + (f" {rest}" if rest else "")
+
+    listed = ", ".join(f"{short(version)} ({count} run{'s' * (count != 1)})" for version, count in sorted(counts.items()))
     return f"; code: {listed}" if listed else ""
 
 
