@@ -1016,7 +1016,9 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
 def ant_of_the_data(task, xy, source, requested=None):
     """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
     frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
-    candidates = [task] if task.domain != "antmaze" or requested else [task, dataclasses.replace(task, ant="d4rl")]
+    candidates = [task]
+    if task.domain == "antmaze":  # the other ant too: picked when --ant is not given, else named in the refusal
+        candidates.append(dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl"))
     fractions = []
     for candidate in candidates:
         row, col = maze_cell_of(candidate, xy)
@@ -1024,12 +1026,18 @@ def ant_of_the_data(task, xy, source, requested=None):
         free = np.zeros(len(row), dtype=bool)
         free[inside] = np.array(task.maze_map, dtype=object)[row[inside], col[inside]] != 1
         fractions.append(free.mean())
-    best = int(np.argmax(fractions))
+    best = 0 if requested else int(np.argmax(fractions))
     if fractions[best] < 0.95:
         frame = f" (in the frame of the {task.ant} ant, --ant {requested})" if requested else ""
+        other_fits = requested and len(candidates) == 2 and fractions[1] >= 0.95
+        cause = (
+            f"it lies in the {candidates[1].ant} ant's frame: pass --ant {candidates[1].ant}, or leave --ant out"
+            if other_fits
+            else "the data belongs to another maze"
+        )
         fail(
             f"only {fractions[best]:.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze{frame}: "
-            "the data belongs to another maze"
+            + cause
         )
     if candidates[best].ant == "d4rl" and not requested:
         print(f"{source} lies in D4RL's maze frame: running the D4RL ant (as --ant d4rl would)")

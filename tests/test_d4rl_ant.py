@@ -117,6 +117,7 @@ def test_scripts_run_on_the_d4rl_ant_from_a_d4rl_file(tmp_path):
     refused = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", tmp_path / "d4rl.hdf5",
                          "--ant", "gymnasium", *tiny, cwd=tmp_path / "forced", check=False)  # fmt: skip
     assert refused.returncode == 2 and "--ant gymnasium" in refused.stderr and "Traceback" not in refused.stderr
+    assert "it lies in the d4rl ant's frame: pass --ant d4rl" in refused.stderr  # the fix, not a wrong maze
     assert not (tmp_path / "forced" / "runs").exists()
     wrong_domain = run_script("explore_baseline.py", "--env", "pointmaze-umaze-v2", "--ant", "d4rl", cwd=tmp_path, check=False)
     assert wrong_domain.returncode == 2 and "applies to antmaze tasks only" in wrong_domain.stderr
