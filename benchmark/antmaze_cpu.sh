@@ -54,11 +54,11 @@ python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS -
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS
 # then the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills) in the same sweep folder, and the report again with
-# all six methods: HILP skills once per seed (width 128, batch 256, two seeds at a time, checkpointed every 2k steps
-# and resumed), the same online configuration
+# all six methods: HILP skills once per seed (50k steps as the VAE skills, width 128, batch 256, two seeds at a time,
+# about 50-75 ms per step on one core, checkpointed every 2k steps and resumed), the same online configuration
 [ "${HILP:-1}" = 1 ] || exit 0
 HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_$MAZE}
-HILP_STEPS=${HILP_STEPS:-20000}
+HILP_STEPS=${HILP_STEPS:-50000}
 pretrain_hilp() {
   local folder=$HILP_DIR/seed$1
   [ -f $folder/skills.pt ] && return
