@@ -131,12 +131,14 @@ def test_runner_submits_through_submitit(tmp_path):
     assert "submitted 1 runs" in result.stdout and (out / "Online" / "pointmaze-tiny-v0" / "seed3" / "done").exists()
 
 
-def write_fake_run(folder, successes, first_goal, finished=True):
+def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(folder / "runs" / "fake"))
     for index, value in enumerate(successes):
         writer.add_scalar("eval/success_rate", value, index * 1000)
+        if coverage is not None:  # logged beside each evaluation, as the scripts do on mazes
+            writer.add_scalar("charts/coverage", coverage[index], index * 1000)
     if first_goal is not None:
         writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
     writer.close()
@@ -151,7 +153,10 @@ def test_report_on_a_fake_sweep(tmp_path):
     for task, shift in (("task-a", 0.0), ("task-b", -0.5)):
         for method, (success, goals) in curves.items():
             for seed, goal in enumerate(goals):
-                write_fake_run(sweep / method / task / f"seed{seed}", np.clip(np.array(success) + shift, 0, 1), goal)
+                # task-a is a maze: its coverage ends at 0.25, 0.5 and 0.75 for Fast's seeds, 0.2 for every Slow seed
+                coverage = np.linspace(0, 0.25 * (seed + 1) if method == "Fast" else 0.2, 7) if task == "task-a" else None
+                folder = sweep / method / task / f"seed{seed}"
+                write_fake_run(folder, np.clip(np.array(success) + shift, 0, 1), goal, coverage=coverage)
     write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
     (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")  # the runner's label of the folder Slow
     for code_file in sweep.glob("*/*/seed*/"):
@@ -179,6 +184,11 @@ def test_report_on_a_fake_sweep(tmp_path):
     assert (out / "task-a.png").stat().st_size > 1000 and (out / "performance_profile.png").stat().st_size > 1000
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 3 * 7
+    assert "Fast,task-a,2,6000,1.0,0.75" in rows and "Fast,task-b,2,6000,0.5," in rows  # task-b logs no coverage
+    # coverage only where every run logged it: the final values' mean over seeds
+    coverage = (out / "coverage.md").read_text()
+    assert "| task-a | 0.50 [" in coverage and "| 0.20 [0.20, 0.20] |" in coverage and "task-b" not in coverage
+    assert (out / "task-a_coverage.png").stat().st_size > 1000 and not (out / "task-b_coverage.png").exists()
     # the committed summary.csv alone gives the same aggregates as the runs
     again = tmp_path / "again"
     subprocess.run([*report, "--summary", str(out / "summary.csv"), "--out", str(again)], check=True, capture_output=True)

@@ -8,7 +8,10 @@ From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 - first_goal.md: env steps to the first training episode that reaches the goal (the paper's Table 1), mean [95% CI]
   per method and task; runs that never reach it count as the run length (censored, marked with >); the best mean and
   every method a Welch t-test (p = 0.05) cannot tell from it are bold;
-- runs.csv (every evaluation of every run) and summary.csv (one row per run);
+- on mazes, where the scripts log charts/coverage (the fraction of the maze's free cells the training episodes have
+  visited, at each evaluation): <task>_coverage.png (its curves, drawn as the success curves) and coverage.md (the
+  coverage at the end of the run, mean [95% CI]);
+- runs.csv (every evaluation of every run, with the coverage where logged) and summary.csv (one row per run);
 - the aggregate metrics of rliable (Agarwal et al., 2021), each with 95% stratified bootstrap CIs (a method's seeds
   resampled within each task):
   - aggregate.md: interquartile mean (IQM) over tasks x seeds of the final success rate and of the mean success over
@@ -89,9 +92,11 @@ def load_sweep(sweep, include_unfinished=False):
             continue
         steps, success = map(np.array, zip(*scalars["eval/success_rate"]))
         first_goal = scalars.get("charts/first_goal_env_step")
+        coverage = scalars.get("charts/coverage")  # logged beside each evaluation on mazes
+        coverage = np.array([v for _, v in coverage]) if coverage and [s for s, _ in coverage] == list(steps) else None
         results.setdefault((method, task), []).append({
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
-            "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]),
+            "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]), "coverage": coverage,
             "code": set(Path(code_file).read_text().split("\n")[:-1]) if os.path.exists(code_file) else set(),
         })  # fmt: skip
     return results, unfinished
@@ -112,8 +117,8 @@ def differs(values, best_values):
     return stats.ttest_ind(values, best_values, equal_var=False).pvalue < 0.05
 
 
-def align_seeds(runs):
-    """The seeds' eval curves on one grid: (the seeds' mean env step of each point, [seed, point] success). A skill
+def align_seeds(runs, key="success"):
+    """The seeds' eval curves on one grid: (the seeds' mean env step of each point, [seed, point] of r[key]). A skill
     method evaluates at the first step past each multiple of the eval frequency (2500, 2502, 5003, ...), so every eval
     is snapped to the nearest quarter of the median spacing (a final eval off the grid keeps its own point); a point
     some seed lacks is dropped, never shifted."""
@@ -125,7 +130,7 @@ def align_seeds(runs):
         if len(np.unique(grid)) != len(grid):
             raise SystemExit(f"error: {r['method']}/{r['task']}/seed{r['seed']} evaluates more often than its other seeds "
                              f"(every ~{spacing:g} steps): report runs made with the same --eval-frequency")  # fmt: skip
-        columns.append(dict(zip(grid, zip(r["steps"], r["success"]))))
+        columns.append(dict(zip(grid, zip(r["steps"], r[key]))))
     common = sorted(set.intersection(*(set(column) for column in columns)))
     steps = np.array([[column[k][0] for k in common] for column in columns], dtype=float).reshape(len(runs), -1)
     return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns]).reshape(len(runs), -1)
@@ -166,7 +171,7 @@ def first_goal_table(results, methods, tasks, resamples, rng):
     return lines
 
 
-def plot_task(task, results, methods, path, resamples, rng):
+def plot_task(task, results, methods, path, resamples, rng, key="success", label="eval success rate"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,15 +182,15 @@ def plot_task(task, results, methods, path, resamples, rng):
         runs = results.get((method, task))
         if not runs:
             continue
-        steps, success = align_seeds(runs)
+        steps, values = align_seeds(runs, key)
         if not len(steps):
             continue
-        mean, low, high = bootstrap_mean_ci(success, resamples, rng)
+        mean, low, high = bootstrap_mean_ci(values, resamples, rng)
         seeds = f"{len(runs)} seed" + ("s" if len(runs) != 1 else "")
         axis.plot(steps, mean, color=f"C{index}", linewidth=2, label=f"{method} ({seeds})")
         axis.fill_between(steps, low, high, color=f"C{index}", alpha=0.2, linewidth=0)
     axis.set_xlabel("env steps")
-    axis.set_ylabel("eval success rate")
+    axis.set_ylabel(label)
     axis.set_ylim(-0.05, 1.05)
     axis.set_title(task)
     legend = axis.legend(loc="upper left", fontsize=8)
@@ -194,6 +199,22 @@ def plot_task(task, results, methods, path, resamples, rng):
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+
+
+def coverage_table(results, methods, tasks, resamples, rng):
+    """The coverage at the end of each run, mean [95% bootstrap CI] over seeds; the tasks where every run logged it."""
+    lines = ["| task | " + " | ".join(methods) + " |", "|-" * (len(methods) + 1) + "|"]
+    for task in tasks:
+        cells = []
+        for method in methods:
+            runs = results.get((method, task))
+            if not runs:
+                cells.append("-")
+                continue
+            mean, low, high = bootstrap_mean_ci([r["coverage"][-1] for r in runs], resamples, rng)
+            cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}]")
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def summarize(results):
@@ -401,6 +422,10 @@ def report_sweep(args, rng):
     for task in tasks:
         plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
+    maze_tasks = [t for t in tasks if all(r["coverage"] is not None for m in methods for r in results.get((m, t), []))]
+    for task in maze_tasks:
+        path = os.path.join(args.out, f"{task}_coverage.png")
+        plot_task(task, results, methods, path, args.bootstrap, rng, "coverage", "coverage (fraction of free cells visited)")
     status = f"{len(rows)} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
     status += missing_tasks(rows) + code_versions(results)
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
@@ -410,13 +435,20 @@ def report_sweep(args, rng):
                    "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05; no bold in a row where a run that has not reached the goal is shorter "
                    "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
+    if maze_tasks:
+        with open(os.path.join(args.out, "coverage.md"), "w") as file:
+            file.write(f"Sweep `{args.sweep}`: {status}.\n\nCoverage at the end of each run (the fraction of the maze's free "
+                       "cells its training episodes visited), mean [95% bootstrap CI] over seeds.\n\n"
+                       + "\n".join(coverage_table(results, methods, maze_tasks, args.bootstrap, rng)) + "\n")  # fmt: skip
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
-        writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate"])
+        writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate", "coverage"])
         for runs in results.values():
             for r in runs:
+                coverage = r["coverage"] if r["coverage"] is not None else [""] * len(r["steps"])
                 writer.writerows(
-                    [r["method"], r["task"], r["seed"], int(s), float(v)] for s, v in zip(r["steps"], r["success"])
+                    [r["method"], r["task"], r["seed"], int(s), float(v), c if c == "" else float(c)]
+                    for s, v, c in zip(r["steps"], r["success"], coverage)
                 )
     with open(os.path.join(args.out, "summary.csv"), "w", newline="") as file:
         writer = csv.writer(file)
