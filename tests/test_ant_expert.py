@@ -1,5 +1,6 @@
 """tools/train_ant_expert.py (the directional D4RL-ant policy) and the AntMaze data it steers in tools/make_maze_dataset.py."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -83,6 +84,25 @@ def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(da
     missing = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--expert", tmp_path / "none.pt",
                          cwd=tmp_path, check=False)  # fmt: skip
     assert missing.returncode == 2 and "train it with tools/train_ant_expert.py" in missing.stderr
+
+
+def test_play_data_draws_its_goals_from_four_cells_and_diverse_data_from_all(datasets, tmp_path):
+    import minari
+
+    trainer = import_script("tools/train_ant_expert")
+    torch.manual_seed(0)
+    expert = tmp_path / "actor.pt"
+    trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
+    task = dataclasses.replace(explore.TASKS["antmaze-medium-diverse-v2"], ant="d4rl")
+    cells = {}
+    for goals in ("play", "diverse"):  # 30 episodes of 20 steps: each draws its first goal anew
+        dataset_id = f"test/antmaze/{goals}-v0"
+        run_script("tools/make_maze_dataset.py", "--env", "antmaze-medium-diverse-v2", "--goals", goals, "--expert", expert,
+                   "--num-steps", 600, "--episode-length", 20, "--dataset-id", dataset_id, cwd=tmp_path)  # fmt: skip
+        episode_goals = [e.infos["goal"][0] for e in minari.load_dataset(dataset_id).iterate_episodes()]
+        cells[goals] = set(zip(*explore.maze_cell_of(task, np.array(episode_goals))))
+        assert all(task.maze_map[row][col] != 1 for row, col in cells[goals])  # goals lie in free cells
+    assert len(cells["play"]) <= 4 and len(cells["diverse"]) > 8
 
 
 def test_a_flip_ends_a_training_episode_as_a_failure_but_not_an_evaluation():
