@@ -884,16 +884,16 @@ def ant_of_the_data(task, xy, source, requested=None):
         fractions.append(free.mean())
     best = 0 if requested else int(np.argmax(fractions))
     if fractions[best] < 0.95:
-        frame = f" (in the frame of the {task.ant} ant, --ant {requested})" if requested else ""
-        other_fits = requested and len(candidates) == 2 and fractions[1] >= 0.95
-        cause = (
-            f"it lies in the {candidates[1].ant} ant's frame: pass --ant {candidates[1].ant}, or leave --ant out"
-            if other_fits
-            else "the data belongs to another maze"
-        )
+        frame = f" in the {task.ant} ant's frame (--ant {requested})" if requested else ""
+        if requested and len(candidates) == 2 and fractions[1] >= 0.95:
+            other = candidates[1].ant
+            cause = (
+                f"the data lies in the {other} ant's frame ({fractions[1]:.0%} there): pass --ant {other}, or leave --ant out"
+            )
+        else:
+            cause = "the data belongs to another maze"
         fail(
-            f"only {fractions[best]:.0%} of the xy positions in {source} lie in free cells of {task.name}'s maze{frame}: "
-            + cause
+            f"only {fractions[best]:.0%} of the xy positions in {source} lie in the free cells of {task.name}{frame}: {cause}"
         )
     if candidates[best].ant == "d4rl" and not requested:
         print(f"{source} lies in D4RL's maze frame: running the D4RL ant (as --ant d4rl would)")

@@ -5,7 +5,8 @@
 # TRAIN_EXPERT=1 (or a missing asset) first retrains that expert in two stages and rewrites its check table
 # docs/benchmarks/ant_expert.md: OGBench's SAC recipe on the open floor (400k steps, about 1.7 h of one core), then
 # 150k steps inside the medium maze on the data generator's own commands (about 40 min); an interrupted stage resumes
-# from its checkpoint.
+# from its checkpoint, and a finished stage (runs/ant_expert/actor.pt, runs/ant_expert_maze/actor.pt) is reused:
+# delete those folders to train from scratch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$PWD/runs/datasets}

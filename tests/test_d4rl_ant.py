@@ -106,6 +106,23 @@ def test_a_d4rl_frame_file_picks_the_d4rl_ant_and_lands_in_free_cells(tmp_path, 
     np.testing.assert_array_equal(from_npz.episode_ends, data.episode_ends)
 
 
+def test_data_picks_its_ant_and_a_forced_ant_that_does_not_hold_it_is_refused_with_the_fix(capsys):
+    task = explore.TASKS["antmaze-medium-diverse-v2"]  # the gymnasium ant unless --ant or the data says otherwise
+    free = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+    rows, cols = len(task.maze_map), len(task.maze_map[0])
+    xy = {"d4rl": np.array([(4 * j - 4, 4 * i - 4) for i, j in free], dtype=float),  # the free cells' centres
+          "gymnasium": np.array([(4 * j + 2 - 2 * cols, 2 * rows - 4 * i - 2) for i, j in free], dtype=float)}  # fmt: skip
+    for ant, other in (("d4rl", "gymnasium"), ("gymnasium", "d4rl")):
+        assert explore.ant_of_the_data(task, xy[ant], "data").ant == ant
+        forced = dataclasses.replace(task, ant=other)
+        with pytest.raises(SystemExit):
+            explore.ant_of_the_data(forced, xy[ant], "data", requested=other)
+        assert f"the data lies in the {ant} ant's frame (100% there): pass --ant {ant}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # in neither frame
+        explore.ant_of_the_data(task, xy["d4rl"] + 100, "data")
+    assert "the data belongs to another maze" in capsys.readouterr().err
+
+
 def test_scripts_run_on_the_d4rl_ant_from_a_d4rl_file(tmp_path):
     write_d4rl_frame_file(tmp_path / "d4rl.hdf5")
     tiny = ["--total-timesteps", 250, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 1,
@@ -117,7 +134,7 @@ def test_scripts_run_on_the_d4rl_ant_from_a_d4rl_file(tmp_path):
     refused = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", tmp_path / "d4rl.hdf5",
                          "--ant", "gymnasium", *tiny, cwd=tmp_path / "forced", check=False)  # fmt: skip
     assert refused.returncode == 2 and "--ant gymnasium" in refused.stderr and "Traceback" not in refused.stderr
-    assert "it lies in the d4rl ant's frame: pass --ant d4rl" in refused.stderr  # the fix, not a wrong maze
+    assert "the data lies in the d4rl ant's frame (100% there): pass --ant d4rl" in refused.stderr  # the fix
     assert not (tmp_path / "forced" / "runs").exists()
     wrong_domain = run_script("explore_baseline.py", "--env", "pointmaze-umaze-v2", "--ant", "d4rl", cwd=tmp_path, check=False)
     assert wrong_domain.returncode == 2 and "applies to antmaze tasks only" in wrong_domain.stderr

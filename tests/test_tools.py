@@ -137,7 +137,7 @@ def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
     writer = SummaryWriter(str(folder / "runs" / "fake"))
     for index, value in enumerate(successes):
         writer.add_scalar("eval/success_rate", value, index * 1000)
-        if coverage is not None:  # logged beside each evaluation, as the scripts do on mazes
+        if coverage is not None and index < len(coverage):  # beside each evaluation, as the scripts log it on mazes
             writer.add_scalar("charts/coverage", coverage[index], index * 1000)
     if first_goal is not None:
         writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
@@ -153,8 +153,11 @@ def test_report_on_a_fake_sweep(tmp_path):
     for task, shift in (("task-a", 0.0), ("task-b", -0.5)):
         for method, (success, goals) in curves.items():
             for seed, goal in enumerate(goals):
-                # task-a is a maze: its coverage ends at 0.25, 0.5 and 0.75 for Fast's seeds, 0.2 for every Slow seed
-                coverage = np.linspace(0, 0.25 * (seed + 1) if method == "Fast" else 0.2, 7) if task == "task-a" else None
+                # task-a is a maze: its coverage ends at 0.25, 0.5 and 0.75 for Fast's seeds, 0.2 for Slow's, whose seed 1
+                # has not logged its last two yet (as a live run can lag); in task-b only Fast's seed 0 logs it
+                coverage = np.linspace(0, 0.25 * (seed + 1) if method == "Fast" else 0.2, 7)
+                coverage = coverage[:5] if (method, seed) == ("Slow", 1) else coverage
+                coverage = coverage if task == "task-a" or (method, seed) == ("Fast", 0) else None
                 folder = sweep / method / task / f"seed{seed}"
                 write_fake_run(folder, np.clip(np.array(success) + shift, 0, 1), goal, coverage=coverage)
     write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
@@ -184,10 +187,15 @@ def test_report_on_a_fake_sweep(tmp_path):
     assert (out / "task-a.png").stat().st_size > 1000 and (out / "performance_profile.png").stat().st_size > 1000
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 3 * 7
-    assert "Fast,task-a,2,6000,1.0,0.75" in rows and "Fast,task-b,2,6000,0.5," in rows  # task-b logs no coverage
-    # coverage only where every run logged it: the final values' mean over seeds
+    assert (
+        "Fast,task-a,2,6000,1.0,0.75" in rows
+        and "Fast,task-b,2,6000,0.5," in rows
+        and "Slow w/ Data,task-a,1,6000,0.5," in rows
+    )
+    # coverage where every run logged it: the last logged values' mean over seeds (Slow: 0.2, 0.8 / 6 and 0.2)
     coverage = (out / "coverage.md").read_text()
-    assert "| task-a | 0.50 [" in coverage and "| 0.20 [0.20, 0.20] |" in coverage and "task-b" not in coverage
+    assert "| task-a | 0.50 [" in coverage and "| 0.18 [" in coverage and "| task-b" not in coverage
+    assert "Left out, as some of their runs logged no coverage: task-b." in coverage
     assert (out / "task-a_coverage.png").stat().st_size > 1000 and not (out / "task-b_coverage.png").exists()
     # the committed summary.csv alone gives the same aggregates as the runs
     again = tmp_path / "again"

@@ -21,8 +21,8 @@ From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
     success rate than a run of the other on the same task (ties count half), averaged over the tasks both have.
 
 With --summary, only the three aggregate outputs are rebuilt, from a summary.csv alone (the runs are not committed):
-the curves, first_goal.md and runs.csv need the runs. A summary.csv gives the same aggregates as the sweep it came from.
-The aggregate markdown files start with the command that wrote them. No number is edited by hand.
+the curves, first_goal.md, coverage.md and runs.csv need the runs. A summary.csv gives the same aggregates as the sweep
+it came from. The aggregate markdown files start with the command that wrote them. No number is edited by hand.
 
 rliable scores a method as a runs x tasks matrix, so each of its tasks needs as many seeds: a method whose tasks have
 uneven seed counts is scored on each task's lowest-numbered seeds, as many as its scored task with the fewest, and the
@@ -60,7 +60,7 @@ class Args:
     bootstrap: int = 2000
     """bootstrap resamples of every confidence interval"""
     seed: int = 0
-    """seed of every bootstrap: the curves' and first-goal CIs and rliable's"""
+    """seed of every bootstrap: the curves', first-goal and coverage CIs and rliable's"""
     include_unfinished: bool = False
     """also report runs that have not finished (no `done` marker from tools/benchmark.py), with their curves so far"""
 
@@ -92,8 +92,9 @@ def load_sweep(sweep, include_unfinished=False):
             continue
         steps, success = map(np.array, zip(*scalars["eval/success_rate"]))
         first_goal = scalars.get("charts/first_goal_env_step")
-        coverage = scalars.get("charts/coverage")  # logged beside each evaluation on mazes
-        coverage = np.array([v for _, v in coverage]) if coverage and [s for s, _ in coverage] == list(steps) else None
+        coverage = dict(scalars.get("charts/coverage", []))  # logged beside each evaluation on mazes
+        coverage = np.array([coverage.get(step, np.nan) for step in steps])  # NaN: not logged (yet) at that eval
+        coverage = None if np.isnan(coverage).all() else coverage
         results.setdefault((method, task), []).append({
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
             "first_goal": first_goal[0][1] if first_goal else None, "length": int(steps[-1]), "coverage": coverage,
@@ -183,6 +184,8 @@ def plot_task(task, results, methods, path, resamples, rng, key="success", label
         if not runs:
             continue
         steps, values = align_seeds(runs, key)
+        logged = ~np.isnan(values).any(0)  # a point some seed has not logged (a live run's coverage) is dropped
+        steps, values = steps[logged], values[:, logged]
         if not len(steps):
             continue
         mean, low, high = bootstrap_mean_ci(values, resamples, rng)
@@ -202,7 +205,7 @@ def plot_task(task, results, methods, path, resamples, rng, key="success", label
 
 
 def coverage_table(results, methods, tasks, resamples, rng):
-    """The coverage at the end of each run, mean [95% bootstrap CI] over seeds; the tasks where every run logged it."""
+    """The coverage at each run's last logged evaluation, mean [95% bootstrap CI] over seeds."""
     lines = ["| task | " + " | ".join(methods) + " |", "|-" * (len(methods) + 1) + "|"]
     for task in tasks:
         cells = []
@@ -211,7 +214,8 @@ def coverage_table(results, methods, tasks, resamples, rng):
             if not runs:
                 cells.append("-")
                 continue
-            mean, low, high = bootstrap_mean_ci([r["coverage"][-1] for r in runs], resamples, rng)
+            finals = [r["coverage"][~np.isnan(r["coverage"])][-1] for r in runs]
+            mean, low, high = bootstrap_mean_ci(finals, resamples, rng)
             cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}]")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return lines
@@ -422,7 +426,10 @@ def report_sweep(args, rng):
     for task in tasks:
         plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
-    maze_tasks = [t for t in tasks if all(r["coverage"] is not None for m in methods for r in results.get((m, t), []))]
+    # the coverage where every run of the task logged it; a task where only some did is named in coverage.md
+    logs_coverage = {t: [r["coverage"] is not None for m in methods for r in results.get((m, t), [])] for t in tasks}
+    maze_tasks = [t for t in tasks if all(logs_coverage[t])]
+    partly = [t for t in tasks if any(logs_coverage[t]) and not all(logs_coverage[t])]
     for task in maze_tasks:
         path = os.path.join(args.out, f"{task}_coverage.png")
         plot_task(task, results, methods, path, args.bootstrap, rng, "coverage", "coverage (fraction of free cells visited)")
@@ -437,17 +444,19 @@ def report_sweep(args, rng):
                    "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
     if maze_tasks:
         with open(os.path.join(args.out, "coverage.md"), "w") as file:
-            file.write(f"Sweep `{args.sweep}`: {status}.\n\nCoverage at the end of each run (the fraction of the maze's free "
-                       "cells its training episodes visited), mean [95% bootstrap CI] over seeds.\n\n"
+            file.write(f"Sweep `{args.sweep}`: {status}.\n\nCoverage at each run's last evaluation (the fraction of the "
+                       "maze's free cells its training episodes visited), mean [95% bootstrap CI] over seeds."
+                       + (f" Left out, as some of their runs logged no coverage: {', '.join(partly)}." if partly else "")
+                       + "\n\n"
                        + "\n".join(coverage_table(results, methods, maze_tasks, args.bootstrap, rng)) + "\n")  # fmt: skip
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate", "coverage"])
         for runs in results.values():
             for r in runs:
-                coverage = r["coverage"] if r["coverage"] is not None else [""] * len(r["steps"])
+                coverage = r["coverage"] if r["coverage"] is not None else np.full(len(r["steps"]), np.nan)
                 writer.writerows(
-                    [r["method"], r["task"], r["seed"], int(s), float(v), c if c == "" else float(c)]
+                    [r["method"], r["task"], r["seed"], int(s), float(v), "" if np.isnan(c) else float(c)]
                     for s, v, c in zip(r["steps"], r["success"], coverage)
                 )
     with open(os.path.join(args.out, "summary.csv"), "w", newline="") as file:
@@ -475,5 +484,5 @@ if __name__ == "__main__":
     aggregate, improvement = write_aggregates(rows, args.out, f"`{command}`: {status}.", args.bootstrap, args.seed)
     print("\n".join([status, ""] + (table + [""] if table else []) + aggregate + [""] + improvement))
     if args.summary:
-        print("from the summary alone: the curves, first_goal.md and runs.csv need the runs (--sweep)")
+        print("from the summary alone: the curves, first_goal.md, coverage.md and runs.csv need the runs (--sweep)")
     print(f"wrote {args.out}/")
