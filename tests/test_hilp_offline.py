@@ -100,14 +100,16 @@ def test_skill_reward_and_directions():
     zero = hilp_offline.unit_skill(torch.zeros(2, 4))
     assert torch.equal(zero, torch.zeros(2, 4))  # the zero vector stays zero, no NaN
     # relabelled segment: the label is tanh of the unit direction phi(s_t+H) - phi(s_t)
-    dataset = hilp_offline.Dataset(np.random.randn(8, 3).astype(np.float32), np.zeros((8, 2), np.float32),
-                                   -np.ones(8, np.float32), np.zeros(8, bool), np.random.randn(8, 3).astype(np.float32),
+    rng = np.random.default_rng(0)
+    dataset = hilp_offline.Dataset(rng.standard_normal((8, 3), np.float32), np.zeros((8, 2), np.float32),
+                                   -np.ones(8, np.float32), np.zeros(8, bool), rng.standard_normal((8, 3), np.float32),
                                    np.eye(8, dtype=bool)[7])  # fmt: skip
     starts = hilp_offline.segment_starts(dataset.episode_ends, 4)
     hl = hilp_offline.relabel_segments(dataset, starts, hilp, 4, 0.99, "cpu")
     obs, later = torch.as_tensor(dataset.observations[2]), torch.as_tensor(dataset.next_observations[5])
     direction = hilp.represent(later) - hilp.represent(obs)
-    np.testing.assert_allclose(hl["actions"][2], torch.tanh(direction / direction.norm()).detach().numpy(), atol=1e-6)
+    # atol 1e-5: the relabelling runs phi on a batch, this check on one row (float32 sums in another order)
+    np.testing.assert_allclose(hl["actions"][2], torch.tanh(direction / direction.norm()).detach().numpy(), atol=1e-5)
     assert np.abs(hl["actions"]).max() <= np.tanh(1.0) + 1e-6
     np.testing.assert_array_equal(hl["next_observations"][2], dataset.next_observations[5])
     assert hl["rewards"][0] == pytest.approx(-(1 + 0.99 + 0.99**2 + 0.99**3))
