@@ -26,6 +26,14 @@ RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_$MAZE$GOAL}
 DATASET=local/antmaze/$MAZE-diverse-d4rl-ant-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   MAZE=$MAZE bash benchmark/ant_data.sh
+# skills already made for another number of pretraining steps are refused, not reused as if they were these
+check_steps() {  # <skills folder> <steps asked for> <the variable that asks>
+  [ -f $1/skills.pt ] || return 0
+  local made
+  made=$(python -c "import sys, torch; print(torch.load(sys.argv[1], weights_only=True)['args']['offline_steps'])" $1/skills.pt)
+  [ "$made" = "$2" ] || { echo "error: $1/skills.pt was pretrained for $made steps, not $3=$2: pass $3=$made, or delete $1"; exit 1; }
+}
+for seed in $SEEDS; do check_steps $SKILLS_DIR/seed$seed $OFFLINE_STEPS OFFLINE_STEPS; done
 # VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
 # checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads)
 pretrain() {
@@ -69,6 +77,7 @@ pretrain_hilp() {
      --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
    cp runs/*/skills.pt .) || true  # reported below
 }
+for seed in $SEEDS; do check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS; done
 pretrain_hilp 1 & pretrain_hilp 2 & wait
 OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores
 for seed in $SEEDS; do

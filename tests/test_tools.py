@@ -204,6 +204,24 @@ def test_report_on_a_fake_sweep(tmp_path):
         assert (again / name).read_text().split("\n", 1)[1] == (out / name).read_text().split("\n", 1)[1]
 
 
+def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_outputs(tmp_path):
+    report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "50"]
+    out, user_file = tmp_path / "out", tmp_path / "out" / "notes.png"
+    for sweep, tasks, coverage_in in (("first", ("task-a", "task-b"), ("task-a", "task-b")), ("second", ("task-b",), ())):
+        for task in tasks:
+            for seed in (0, 1):  # in the second sweep only seed 0 logs coverage
+                logs = task in coverage_in or seed == 0
+                write_fake_run(
+                    tmp_path / sweep / "M" / task / f"seed{seed}", [0, 1], 1000, coverage=[0, 0.5] if logs else None
+                )
+        subprocess.run([*report, "--sweep", str(tmp_path / sweep), "--out", str(out)], check=True, capture_output=True)
+        user_file.write_bytes(b"not the report's")
+    assert {path.name for path in out.glob("*.png")} == {"task-b.png", "performance_profile.png", "notes.png"}
+    coverage = (out / "coverage.md").read_text()  # rewritten: it names the task left out, and has no table
+    assert "Left out, as some of their runs logged no coverage: task-b." in coverage and "| task-a" not in coverage
+    assert "No task has coverage in every run." in coverage
+
+
 def write_summary(path, rows):
     header = "method,task,seed,final_success,mean_success,first_goal_env_step,env_steps"
     path.write_text("\n".join([header, *(f"{m},{t},{s},{final},{final / 2},,1000" for m, t, s, final in rows)]) + "\n")

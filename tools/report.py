@@ -411,6 +411,21 @@ def code_versions(results):
     return f"; code: {listed}" if listed else ""
 
 
+def remove_stale_outputs(out, tasks, maze_tasks, coverage_md):
+    """Delete what an earlier report wrote into `out` that this one does not rewrite (a task no longer in the sweep, a
+    coverage table of runs that logged it), so that no output of another sweep passes for this one's. Only names a
+    report makes: the coverage outputs, and the curves of the tasks listed in the earlier report's runs.csv."""
+    earlier_runs = Path(out, "runs.csv")
+    earlier_tasks = {row["task"] for row in csv.DictReader(earlier_runs.open())} if earlier_runs.exists() else set()
+    stale = [Path(out, f"{task}.png") for task in sorted(earlier_tasks - set(tasks))]
+    stale += [path for path in Path(out).glob("*_coverage.png") if path.name[: -len("_coverage.png")] not in maze_tasks]
+    stale += [] if coverage_md else [Path(out, "coverage.md")]
+    for path in stale:
+        if path.exists():
+            path.unlink()
+            print(f"removed {path}: an earlier report's, which this sweep does not rewrite")
+
+
 def report_sweep(args, rng):
     """The outputs that need the runs: curves, first_goal.md, runs.csv and summary.csv; returns (summary rows, status,
     first-goal table)."""
@@ -433,6 +448,7 @@ def report_sweep(args, rng):
     for task in maze_tasks:
         path = os.path.join(args.out, f"{task}_coverage.png")
         plot_task(task, results, methods, path, args.bootstrap, rng, "coverage", "coverage (fraction of free cells visited)")
+    remove_stale_outputs(args.out, tasks, maze_tasks, coverage_md=bool(maze_tasks or partly))
     status = f"{len(rows)} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
     status += missing_tasks(rows) + code_versions(results)
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
@@ -442,13 +458,14 @@ def report_sweep(args, rng):
                    "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05; no bold in a row where a run that has not reached the goal is shorter "
                    "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
-    if maze_tasks:
+    if maze_tasks or partly:
         with open(os.path.join(args.out, "coverage.md"), "w") as file:
             file.write(f"Sweep `{args.sweep}`: {status}.\n\nCoverage at each run's last evaluation (the fraction of the "
                        "maze's free cells its training episodes visited), mean [95% bootstrap CI] over seeds."
                        + (f" Left out, as some of their runs logged no coverage: {', '.join(partly)}." if partly else "")
                        + "\n\n"
-                       + "\n".join(coverage_table(results, methods, maze_tasks, args.bootstrap, rng)) + "\n")  # fmt: skip
+                       + ("\n".join(coverage_table(results, methods, maze_tasks, args.bootstrap, rng)) if maze_tasks
+                          else "No task has coverage in every run.") + "\n")  # fmt: skip
     with open(os.path.join(args.out, "runs.csv"), "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate", "coverage"])
