@@ -66,8 +66,13 @@ class Args:
 
 
 def read_scalars(run_dir):
+    import logging
+
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    # a resumed run's writer marks its checkpoint's step, so what was logged after it and then replayed is dropped:
+    # wanted, and tensorboard's warning about it ("likely caused by a TensorFlow restart") would only mislead
+    logging.getLogger("tensorboard").setLevel(logging.ERROR)
     accumulator = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     accumulator.Reload()
     return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
