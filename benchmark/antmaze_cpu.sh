@@ -26,14 +26,22 @@ RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_$MAZE$GOAL}
 DATASET=local/antmaze/$MAZE-diverse-d4rl-ant-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   MAZE=$MAZE bash benchmark/ant_data.sh
-# skills already made for another number of pretraining steps are refused, not reused as if they were these
+HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_$MAZE}
+HILP_STEPS=${HILP_STEPS:-50000}  # HILP pretraining steps per seed (as many as the VAE's)
+# skills already made for another number of pretraining steps are refused up front, not reused as if they were these
 check_steps() {  # <skills folder> <steps asked for> <the variable that asks>
   [ -f $1/skills.pt ] || return 0
-  local made
-  made=$(python -c "import sys, torch; print(torch.load(sys.argv[1], weights_only=True)['args']['offline_steps'])" $1/skills.pt)
-  [ "$made" = "$2" ] || { echo "error: $1/skills.pt was pretrained for $made steps, not $3=$2: pass $3=$made, or delete $1"; exit 1; }
+  python -c "
+import sys, torch
+made = torch.load(sys.argv[1], weights_only=True).get('args', {}).get('offline_steps')
+if made != int(sys.argv[2]):
+    sys.exit(f'error: {sys.argv[1]} was pretrained for {made} steps, not {sys.argv[3]}={sys.argv[2]}: pass '
+             f'{sys.argv[3]}={made}, or delete {sys.argv[1]} and the sweep runs that used it')" $1/skills.pt $2 $3
 }
-for seed in $SEEDS; do check_steps $SKILLS_DIR/seed$seed $OFFLINE_STEPS OFFLINE_STEPS; done
+for seed in $SEEDS; do
+  check_steps $SKILLS_DIR/seed$seed $OFFLINE_STEPS OFFLINE_STEPS
+  [ "${HILP:-1}" = 1 ] && check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS
+done
 # VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
 # checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads)
 pretrain() {
@@ -65,8 +73,6 @@ python tools/report.py --sweep $OUT --out $RESULTS
 # all six methods: HILP skills once per seed (50k steps as the VAE skills, width 128, batch 256, two seeds at a time,
 # about 50-75 ms per step on one core, checkpointed every 2k steps and resumed), the same online configuration
 [ "${HILP:-1}" = 1 ] || exit 0
-HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_$MAZE}
-HILP_STEPS=${HILP_STEPS:-50000}
 pretrain_hilp() {
   local folder=$HILP_DIR/seed$1
   [ -f $folder/skills.pt ] && return
@@ -77,7 +83,6 @@ pretrain_hilp() {
      --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
    cp runs/*/skills.pt .) || true  # reported below
 }
-for seed in $SEEDS; do check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS; done
 pretrain_hilp 1 & pretrain_hilp 2 & wait
 OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores
 for seed in $SEEDS; do

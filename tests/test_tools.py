@@ -206,20 +206,26 @@ def test_report_on_a_fake_sweep(tmp_path):
 
 def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_outputs(tmp_path):
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "50"]
-    out, user_file = tmp_path / "out", tmp_path / "out" / "notes.png"
-    for sweep, tasks, coverage_in in (("first", ("task-a", "task-b"), ("task-a", "task-b")), ("second", ("task-b",), ())):
+    out, user_file = tmp_path / "out", tmp_path / "out" / "notes_coverage.png"
+
+    def sweep_and_report(name, tasks, coverage_in, partly):  # partly: seed 0 of the other tasks logs coverage
         for task in tasks:
-            for seed in (0, 1):  # in the second sweep only seed 0 logs coverage
-                logs = task in coverage_in or seed == 0
-                write_fake_run(
-                    tmp_path / sweep / "M" / task / f"seed{seed}", [0, 1], 1000, coverage=[0, 0.5] if logs else None
-                )
-        subprocess.run([*report, "--sweep", str(tmp_path / sweep), "--out", str(out)], check=True, capture_output=True)
-        user_file.write_bytes(b"not the report's")
-    assert {path.name for path in out.glob("*.png")} == {"task-b.png", "performance_profile.png", "notes.png"}
+            for seed in (0, 1):
+                logs = task in coverage_in or (partly and seed == 0)
+                folder = tmp_path / name / "M" / task / f"seed{seed}"
+                write_fake_run(folder, [0, 1], 1000, coverage=[0, 0.5] if logs else None)
+        subprocess.run([*report, "--sweep", str(tmp_path / name), "--out", str(out)], check=True, capture_output=True)
+
+    sweep_and_report("first", ("task-a", "task-b"), ("task-a", "task-b"), partly=False)
+    user_file.write_bytes(b"not the report's")  # a file of the user's, named as a report might name one
+    sweep_and_report("second", ("task-b",), (), partly=True)
+    assert {path.name for path in out.glob("*.png")} == {"task-b.png", "performance_profile.png", "notes_coverage.png"}
+    assert user_file.read_bytes() == b"not the report's"
     coverage = (out / "coverage.md").read_text()  # rewritten: it names the task left out, and has no table
     assert "Left out, as some of their runs logged no coverage: task-b." in coverage and "| task-a" not in coverage
     assert "No task has coverage in every run." in coverage
+    sweep_and_report("third", ("task-b",), (), partly=False)  # no run logs coverage: no coverage.md at all
+    assert not (out / "coverage.md").exists() and (out / "task-b.png").exists()
 
 
 def write_summary(path, rows):

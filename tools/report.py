@@ -70,9 +70,11 @@ def read_scalars(run_dir):
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    # a resumed run's writer marks its checkpoint's step, so what was logged after it and then replayed is dropped:
-    # wanted, and tensorboard's warning about it ("likely caused by a TensorFlow restart") would only mislead
-    logging.getLogger("tensorboard").setLevel(logging.ERROR)
+    # a resumed run's writer marks the step after its checkpoint, so what was logged from there before the interruption
+    # (and then replayed) is dropped: wanted, and tensorboard's warning about it would only mislead
+    tensorboard_logger = logging.getLogger("tensorboard")
+    if not tensorboard_logger.filters:
+        tensorboard_logger.addFilter(lambda record: "likely caused by a TensorFlow restart" not in record.getMessage())
     accumulator = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     accumulator.Reload()
     return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
@@ -417,13 +419,16 @@ def code_versions(results):
 
 
 def remove_stale_outputs(out, tasks, maze_tasks, coverage_md):
-    """Delete what an earlier report wrote into `out` that this one does not rewrite (a task no longer in the sweep, a
-    coverage table of runs that logged it), so that no output of another sweep passes for this one's. Only names a
-    report makes: the coverage outputs, and the curves of the tasks listed in the earlier report's runs.csv."""
-    earlier_runs = Path(out, "runs.csv")
-    earlier_tasks = {row["task"] for row in csv.DictReader(earlier_runs.open())} if earlier_runs.exists() else set()
+    """Delete what an earlier report wrote into `out` and this one does not rewrite (the curves of a task no longer in
+    the sweep, coverage outputs where this sweep's runs logged none), so that no output of another sweep passes for
+    this one's. Only names a report makes: coverage.md, and the curves of the tasks in the earlier report's runs.csv."""
+    earlier_tasks = set()
+    if Path(out, "runs.csv").exists():
+        with open(Path(out, "runs.csv"), newline="") as file:
+            reader = csv.DictReader(file)
+            earlier_tasks = {row["task"] for row in reader} if "task" in (reader.fieldnames or []) else set()
     stale = [Path(out, f"{task}.png") for task in sorted(earlier_tasks - set(tasks))]
-    stale += [path for path in Path(out).glob("*_coverage.png") if path.name[: -len("_coverage.png")] not in maze_tasks]
+    stale += [Path(out, f"{task}_coverage.png") for task in sorted(earlier_tasks | set(tasks)) if task not in maze_tasks]
     stale += [] if coverage_md else [Path(out, "coverage.md")]
     for path in stale:
         if path.exists():
