@@ -23,6 +23,8 @@ From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 With --summary, only the three aggregate outputs are rebuilt, from a summary.csv alone (the runs are not committed):
 the curves, first_goal.md, coverage.md and runs.csv need the runs. A summary.csv gives the same aggregates as the sweep
 it came from. The aggregate markdown files start with the command that wrote them. No number is edited by hand.
+A report into a folder that holds an earlier report removes what that one wrote and this one does not rewrite (the
+curves of tasks no longer in the sweep, coverage outputs), so no file there describes another sweep.
 
 rliable scores a method as a runs x tasks matrix, so each of its tasks needs as many seeds: a method whose tasks have
 uneven seed counts is scored on each task's lowest-numbered seeds, as many as its scored task with the fewest, and the
