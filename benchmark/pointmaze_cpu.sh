@@ -2,7 +2,8 @@
 # The paper's comparison on this CPU: six methods on one point maze (default: pointmaze-medium-v2-2, SUPE's goal
 # cell (1,5), which no constant push reaches: docs/benchmarks/constant_push.md) with the same 1M-step unlabeled planner
 # dataset, 3 seeds, one shared scaled-down configuration (10-30 min per run here, two at a time: 2.5-4 h in all with
-# the pretraining, so it spans sessions). Re-running resumes: finished runs are skipped, interrupted ones continue from their checkpoints.
+# the pretraining, so it spans sessions). Re-running resumes: finished runs are skipped, interrupted ones continue
+# from their checkpoints.
 # Outputs docs/results/pointmaze_cpu_<maze><goal>/ (curves, first-goal table, IQM, raw CSVs).
 #   GOAL= bash benchmark/pointmaze_cpu.sh   # D4RL's goal (6,6), reached by a constant push: docs/results/pointmaze_cpu_medium
 #   MAZE=large GOAL=-3 bash benchmark/pointmaze_cpu.sh   # another maze and goal; the skills are shared by a maze's goals
