@@ -130,8 +130,9 @@ def supe_run(datasets, tmp_path_factory):
     return only_run(cwd)
 
 
-def run_script(script, *args, cwd, check=True, timeout=600):
-    """Run a script in a subprocess (cwd keeps runs/ out of the repo); print its output on failure."""
+def run_script(script, *args, cwd, check=True, timeout=600, env=None):
+    """Run a script in a subprocess (cwd keeps runs/ out of the repo), with env added to its environment; print its
+    output on failure."""
     Path(cwd).mkdir(parents=True, exist_ok=True)
     result = subprocess.run(
         [sys.executable, str(REPO / script), *map(str, args)],
@@ -139,7 +140,7 @@ def run_script(script, *args, cwd, check=True, timeout=600):
         capture_output=True,
         text=True,
         timeout=timeout,
-        env={**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"},
+        env={**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", **(env or {})},
     )
     if check and result.returncode != 0:
         print(result.stdout[-5000:], result.stderr[-5000:])
