@@ -18,7 +18,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-import explore_baseline  # noqa: E402  (the task table and the env wrappers the methods use)
+import tasks  # noqa: E402  (the task table and the env wrappers the methods use)
 
 
 @dataclass
@@ -35,7 +35,7 @@ class Args:
 
 def push(task, action, seed):
     """The first step at which holding `action` reaches the goal, or None."""
-    env = explore_baseline.make_env(task)
+    env = tasks.make_env(task)
     env.reset(seed=seed)
     for step in range(task.max_episode_steps):
         _, reward, terminated, truncated, _ = env.step(action)
@@ -48,11 +48,11 @@ def push(task, action, seed):
 
 def main(args):
     for task_id in args.tasks:
-        task = explore_baseline.TASKS.get(task_id)
+        task = tasks.TASKS.get(task_id)
         if task is None or task.domain != "pointmaze":
             raise SystemExit(
                 f"error: {task_id!r} is not a point-maze task; valid: "
-                + ", ".join(name for name, t in explore_baseline.TASKS.items() if t.domain == "pointmaze")
+                + ", ".join(name for name, t in tasks.TASKS.items() if t.domain == "pointmaze")
             )
     lines = [
         "# A constant push against the point mazes' goals",
@@ -67,7 +67,7 @@ def main(args):
         "|-|-|-|-|-|-|",
     ]
     for task_id in args.tasks:
-        task = explore_baseline.TASKS[task_id]
+        task = tasks.TASKS[task_id]
         goal = next((r, c) for r, row in enumerate(task.maze_map) for c, cell in enumerate(row) if cell == "g")
         reaching, earliest = [], None
         for k in range(args.directions):

@@ -24,6 +24,7 @@ from scipy.stats import spearmanr
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 import hilp_offline as hilp_script  # noqa: E402
+import tasks  # noqa: E402
 
 
 @dataclass
@@ -61,7 +62,7 @@ def cell_distances(maze_map, source):
 def distance_probe(hilp, task, observations, num_pairs, rng):
     """Spearman correlation of ||phi(s) - phi(g)|| with the BFS maze distance over random dataset pairs (s, g)."""
     pairs = rng.integers(0, len(observations), (2, num_pairs))
-    rows, cols = hilp_script.maze_cell_of(task, observations[pairs.ravel(), :2])
+    rows, cols = tasks.maze_cell_of(task, observations[pairs.ravel(), :2])
     first_cells, second_cells = np.stack([rows, cols], -1).reshape(2, num_pairs, 2).tolist()
     tables = {tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells}  # one BFS per source cell
     maze_distance = [tables[tuple(a)][tuple(b)] for a, b in zip(first_cells, second_cells)]
@@ -72,7 +73,7 @@ def distance_probe(hilp, task, observations, num_pairs, rng):
 @torch.no_grad()
 def zero_shot_probe(hilp, task, num_episodes, seed, sample):
     """Success rate of goal reaching with z = unit(phi(g) - phi(s)), acting with the mean or with samples."""
-    env = hilp_script.make_env(task, eval_env=True)
+    env = tasks.make_env(task, eval_env=True)
     generator = torch.Generator().manual_seed(seed)
     goal_phi = [None]  # the episode's goal, read after its reset
 
@@ -102,12 +103,12 @@ def load_hilp(path, task, trained=True):
 
 
 def main(args):
-    task = hilp_script.TASKS.get(args.env)
+    task = tasks.TASKS.get(args.env)
     if task is None or task.domain != "pointmaze":
-        point_mazes = [name for name, task in hilp_script.TASKS.items() if task.domain == "pointmaze"]
-        hilp_script.fail(f"--env must be a point maze, one of: {', '.join(point_mazes)}")
-    env = hilp_script.make_env(task)
-    dataset = hilp_script.load_dataset(task, env, args.dataset_id)[0]
+        point_mazes = [name for name, task in tasks.TASKS.items() if task.domain == "pointmaze"]
+        tasks.fail(f"--env must be a point maze, one of: {', '.join(point_mazes)}")
+    env = tasks.make_env(task)
+    dataset = tasks.load_dataset(task, env, args.dataset_id)[0]
     env.close()
     rows, floor = [], ("untrained", args.skill_checkpoints[0], False)
     for name, path, trained in [floor] + [(path, path, True) for path in args.skill_checkpoints]:

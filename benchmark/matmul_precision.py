@@ -9,6 +9,7 @@ this machine: time and largest error against a float64 product, for the scripts'
 import os
 import platform
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Optional
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 
 # run by the JAX python: prints one "precision ms max_error" line per setting
 JAX_SNIPPET = """

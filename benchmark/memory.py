@@ -7,7 +7,6 @@ few hundred env steps with 20 update calls at the paper's sizes, and reports the
     python benchmark/memory.py        # writes docs/benchmarks/memory.md
 """
 
-import importlib.util
 import resource
 import subprocess
 import sys
@@ -18,9 +17,9 @@ import gymnasium as gym
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("explore_baseline", REPO / "explore_baseline.py")
-explore = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(explore)
+sys.path.insert(0, str(REPO))
+import tasks  # noqa: E402  (the task table and its envs)
+
 DATASET = "local/antmaze/large-synthetic-v0"
 
 
@@ -28,8 +27,8 @@ def make_synthetic_dataset(num_episodes=1000, steps=1000, seed=0):
     import minari
     import minari.data_collector.episode_buffer as episode_buffer
 
-    task = explore.TASKS["antmaze-large-diverse-v2"]
-    env = explore.make_env(task).unwrapped
+    task = tasks.TASKS["antmaze-large-diverse-v2"]
+    env = tasks.make_env(task).unwrapped
     free = np.array(
         [
             env.maze.cell_rowcol_to_xy(np.array([i, j]))

@@ -8,6 +8,7 @@ bidirectional GRU 256, skill 8) and one HILP step of hilp_offline.py (1024 trans
 import importlib.util
 import os
 import statistics
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,7 @@ import torch
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 
 
 def load(name):

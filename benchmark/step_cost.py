@@ -24,6 +24,7 @@ from typing import Literal
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 CONFIGS = {"paper": [], "sweep": ["--hidden-dim", "64", "--utd-ratio", "2"]}
 SKILL_FLAGS = [
     "--offline-steps",

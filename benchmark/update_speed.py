@@ -13,6 +13,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ import torch.nn as nn
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 spec = importlib.util.spec_from_file_location("explore_baseline", REPO / "explore_baseline.py")
 explore = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(explore)

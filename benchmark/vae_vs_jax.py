@@ -34,6 +34,7 @@ import tyro
 from vs_jax import Worker
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 JAX_WORKER = Path(__file__).resolve().parent / "jax_vae_worker.py"
 PIECES = ["vae_step", "sample"]
 EPISODE = 1000  # steps per synthetic episode (AntMaze's); segments stay inside one

@@ -40,6 +40,7 @@ from typing import List, Literal, Optional
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task module the scripts import
 JAX_WORKER = Path(__file__).resolve().parent / "jax_rlpd_worker.py"
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
 Variant = Literal["eager", "compile", "eager-bf16", "compile-bf16"]

@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the task and run modules, as the scripts import them
+import tasks  # noqa: E402
+
 gym.register_envs(gymnasium_robotics)
 
 
@@ -32,7 +35,7 @@ def collect_random_episodes(task_name, num_episodes, seed):
     """Random-action episodes in the task's maze, continuing (no goal termination), as Minari stores them."""
     import minari.data_collector.episode_buffer as episode_buffer
 
-    task = explore.TASKS[task_name]
+    task = tasks.TASKS[task_name]
     extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
     env = gym.make(
         task.gym_id,
@@ -100,7 +103,7 @@ def build_datasets(root):
     with h5py.File(hdf5_path, "w") as file:
         columns = {key: [] for key in ("observations", "actions", "rewards", "terminals", "timeouts")}
         for episode in antmaze.iterate_episodes():
-            obs = explore.flatten_observation("antmaze", episode.observations)
+            obs = tasks.flatten_observation("antmaze", episode.observations)
             columns["observations"].append(obs[:-1]), columns["actions"].append(episode.actions)
             columns["rewards"].append(episode.rewards), columns["terminals"].append(episode.terminations)
             columns["timeouts"].append(episode.truncations)

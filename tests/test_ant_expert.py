@@ -9,7 +9,9 @@ import time
 
 import numpy as np
 import torch
-from conftest import REPO, explore, import_script, run_script
+from conftest import REPO, import_script, run_script
+
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 TINY = ["--total-timesteps", 900, "--learning-starts", 256, "--checkpoint-frequency", 200, "--episode-length", 150,
         "--hidden-dim", 32, "--eval-frequency", 450, "--eval-episodes", 1, "--log-frequency", 300]  # fmt: skip
@@ -70,8 +72,8 @@ def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(da
     result = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--dataset-id", "test/antmaze/tiny-ant-v0",
                         "--num-steps", 300, "--episode-length", 100, "--expert", expert, cwd=tmp_path)  # fmt: skip
     assert "quality:" in result.stdout and "free cells visited" in result.stdout
-    task = explore.TASKS["antmaze-tiny-v0"]
-    data, data_task = explore.load_dataset(task, explore.make_env(task), "test/antmaze/tiny-ant-v0")
+    task = tasks.TASKS["antmaze-tiny-v0"]
+    data, data_task = tasks.load_dataset(task, tasks.make_env(task), "test/antmaze/tiny-ant-v0")
     assert data_task.ant == "d4rl" and data.observations.shape == (300, 29)
     assert np.flatnonzero(data.episode_ends).tolist() == [99, 199, 299]
     import minari
@@ -93,14 +95,14 @@ def test_play_data_draws_its_goals_from_four_cells_and_diverse_data_from_all(dat
     torch.manual_seed(0)
     expert = tmp_path / "actor.pt"
     trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
-    task = dataclasses.replace(explore.TASKS["antmaze-medium-diverse-v2"], ant="d4rl")
+    task = dataclasses.replace(tasks.TASKS["antmaze-medium-diverse-v2"], ant="d4rl")
     cells = {}
     for goals in ("play", "diverse"):  # 30 episodes of 20 steps: each draws its first goal anew
         dataset_id = f"test/antmaze/{goals}-v0"
         run_script("tools/make_maze_dataset.py", "--env", "antmaze-medium-diverse-v2", "--goals", goals, "--expert", expert,
                    "--num-steps", 600, "--episode-length", 20, "--dataset-id", dataset_id, cwd=tmp_path)  # fmt: skip
         episode_goals = [e.infos["goal"][0] for e in minari.load_dataset(dataset_id).iterate_episodes()]
-        cells[goals] = set(zip(*explore.maze_cell_of(task, np.array(episode_goals))))
+        cells[goals] = set(zip(*tasks.maze_cell_of(task, np.array(episode_goals))))
         assert all(task.maze_map[row][col] != 1 for row, col in cells[goals])  # goals lie in free cells
     assert len(cells["play"]) <= 4 and len(cells["diverse"]) > 8
 

@@ -7,15 +7,17 @@ import h5py
 import mujoco
 import numpy as np
 import pytest
-from conftest import explore, only_run, read_scalars, run_script
+from conftest import only_run, read_scalars, run_script
+
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 
 def d4rl_task(name):
-    return dataclasses.replace(explore.TASKS[name], ant="d4rl")
+    return dataclasses.replace(tasks.TASKS[name], ant="d4rl")
 
 
 def test_physics_is_the_d4rl_ant():
-    env = explore.make_env(d4rl_task("antmaze-medium-diverse-v2"))
+    env = tasks.make_env(d4rl_task("antmaze-medium-diverse-v2"))
     model = env.unwrapped.model
     assert model.opt.timestep == 0.02 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert env.unwrapped.frame_skip == 5 and env.unwrapped.dt == pytest.approx(0.1)
@@ -29,7 +31,7 @@ def test_physics_is_the_d4rl_ant():
 
 def test_observation_frame_goal_and_success_radius_are_d4rls():
     task = d4rl_task("antmaze-medium-diverse-v2")
-    env = explore.make_env(task)
+    env = tasks.make_env(task)
     obs, _ = env.reset(seed=3)
     data = env.unwrapped.data
     np.testing.assert_allclose(obs, np.concatenate([data.qpos, data.qvel]).astype(np.float32))  # 15 qpos ++ 14 qvel
@@ -44,7 +46,7 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
         goals.append(env.unwrapped.goal.copy())
     goals = np.array(goals)
     assert (goals >= 20).all() and (goals <= 21.5).all() and len(np.unique(goals[:, 0])) == 20
-    assert {tuple(int(v[0]) for v in explore.maze_cell_of(task, goal)) for goal in goals} == {(6, 6)}
+    assert {tuple(int(v[0]) for v in tasks.maze_cell_of(task, goal)) for goal in goals} == {(6, 6)}
     unwrapped, outcomes = env.unwrapped, []
     for distance in np.linspace(0.3, 1.2, 46):  # the ant moves a little during the step: judge the distance after it
         env.reset(seed=0)
@@ -61,7 +63,7 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
 
 def write_d4rl_frame_file(path, num_episodes=6, steps=100, seed=0):
     """Random-action episodes of the D4RL ant in the tiny corridor, in D4RL's .hdf5 layout (timeouts, no next obs)."""
-    env = explore.make_env(d4rl_task("antmaze-tiny-v0"))
+    env = tasks.make_env(d4rl_task("antmaze-tiny-v0"))
     env.action_space.seed(seed)
     rng, unwrapped = np.random.default_rng(seed), env.unwrapped
     columns = {key: [] for key in ("observations", "actions", "rewards", "terminals", "timeouts")}
@@ -87,39 +89,39 @@ def write_d4rl_frame_file(path, num_episodes=6, steps=100, seed=0):
 
 def test_a_d4rl_frame_file_picks_the_d4rl_ant_and_lands_in_free_cells(tmp_path, capsys):
     columns = write_d4rl_frame_file(tmp_path / "d4rl.hdf5")
-    task = explore.TASKS["antmaze-tiny-v0"]  # the gymnasium ant by default
-    data, data_task = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "d4rl.hdf5"))
+    task = tasks.TASKS["antmaze-tiny-v0"]  # the gymnasium ant by default
+    data, data_task = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "d4rl.hdf5"))
     assert data_task.ant == "d4rl" and "running the D4RL ant" in capsys.readouterr().out
-    rows, cols = explore.maze_cell_of(data_task, data.observations[:, :2])
+    rows, cols = tasks.maze_cell_of(data_task, data.observations[:, :2])
     assert all(task.maze_map[r][c] != 1 for r, c in zip(rows, cols))
     # read in gymnasium-robotics' frame, a fifth of them would lie in walls: the frames really differ
-    rows, cols = explore.maze_cell_of(task, data.observations[:, :2])
+    rows, cols = tasks.maze_cell_of(task, data.observations[:, :2])
     assert np.mean([task.maze_map[r][c] == 1 if 0 <= r < 3 and 0 <= c < 5 else True for r, c in zip(rows, cols)]) > 0.1
     # OGBench's .npz (terminals mark trajectory ends, no rewards) reads as the same transitions
     ends = np.array(columns["timeouts"], dtype=bool)
     observations = np.array(columns["observations"])
     np.savez(tmp_path / "ogbench.npz", observations=observations, actions=np.array(columns["actions"]), terminals=ends,
              qpos=observations[:, :15], qvel=observations[:, 15:])  # fmt: skip
-    from_npz, npz_task = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "ogbench.npz"))
+    from_npz, npz_task = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "ogbench.npz"))
     assert npz_task.ant == "d4rl" and "OGBench dataset" in capsys.readouterr().out
     np.testing.assert_array_equal(from_npz.observations, data.observations)
     np.testing.assert_array_equal(from_npz.episode_ends, data.episode_ends)
 
 
 def test_data_picks_its_ant_and_a_forced_ant_that_does_not_hold_it_is_refused_with_the_fix(capsys):
-    task = explore.TASKS["antmaze-medium-diverse-v2"]  # the gymnasium ant unless --ant or the data says otherwise
+    task = tasks.TASKS["antmaze-medium-diverse-v2"]  # the gymnasium ant unless --ant or the data says otherwise
     free = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
     rows, cols = len(task.maze_map), len(task.maze_map[0])
     xy = {"d4rl": np.array([(4 * j - 4, 4 * i - 4) for i, j in free], dtype=float),  # the free cells' centres
           "gymnasium": np.array([(4 * j + 2 - 2 * cols, 2 * rows - 4 * i - 2) for i, j in free], dtype=float)}  # fmt: skip
     for ant, other in (("d4rl", "gymnasium"), ("gymnasium", "d4rl")):
-        assert explore.ant_of_the_data(task, xy[ant], "data").ant == ant
+        assert tasks.ant_of_the_data(task, xy[ant], "data").ant == ant
         forced = dataclasses.replace(task, ant=other)
         with pytest.raises(SystemExit):
-            explore.ant_of_the_data(forced, xy[ant], "data", requested=other)
+            tasks.ant_of_the_data(forced, xy[ant], "data", requested=other)
         assert f"the data lies in the {ant} ant's frame (100% there): pass --ant {ant}" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # in neither frame
-        explore.ant_of_the_data(task, xy["d4rl"] + 100, "data")
+        tasks.ant_of_the_data(task, xy["d4rl"] + 100, "data")
     assert "the data belongs to another maze" in capsys.readouterr().err
 
 

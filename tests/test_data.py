@@ -6,16 +6,18 @@ import time
 import h5py
 import numpy as np
 import pytest
-from conftest import explore, run_script
+from conftest import run_script
 from gymnasium_robotics.envs.maze import maps
+
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 
 def test_task_table_has_every_documented_name():
     for maze in ("umaze", "umaze-diverse", "medium-play", "medium-diverse", "large-play", "large-diverse"):
-        assert f"antmaze-{maze}-v2" in explore.TASKS
+        assert f"antmaze-{maze}-v2" in tasks.TASKS
     for maze in ("medium-play", "medium-diverse", "large-play", "large-diverse"):
         for suffix in ("-2", "-3", "-4"):
-            assert f"antmaze-{maze}-v2{suffix}" in explore.TASKS
+            assert f"antmaze-{maze}-v2{suffix}" in tasks.TASKS
     for name in (
         "kitchen-complete-v0",
         "kitchen-partial-v0",
@@ -25,10 +27,10 @@ def test_task_table_has_every_documented_name():
         "pointmaze-large-v2",
         "pointmaze-large-v2-3",
     ):
-        assert name in explore.TASKS
-    assert explore.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
-    assert explore.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"  # goal-agnostic data
-    assert explore.TASKS["kitchen-mixed-v0"].kitchen_tasks == ("microwave", "kettle", "bottom burner", "light switch")
+        assert name in tasks.TASKS
+    assert tasks.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
+    assert tasks.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"  # goal-agnostic data
+    assert tasks.TASKS["kitchen-mixed-v0"].kitchen_tasks == ("microwave", "kettle", "bottom burner", "light switch")
 
 
 @pytest.mark.parametrize(
@@ -48,17 +50,17 @@ def test_task_table_has_every_documented_name():
     ],
 )
 def test_start_and_goal_cells(name, goal_cell):
-    task = explore.TASKS[name]
-    env = explore.make_env(task)
+    task = tasks.TASKS[name]
+    env = tasks.make_env(task)
     obs, _ = env.reset(seed=0)
-    assert tuple(int(v[0]) for v in explore.maze_cell_of(task, obs[:2])) == (1, 1)
-    assert tuple(int(v[0]) for v in explore.maze_cell_of(task, env.unwrapped.goal)) == goal_cell
+    assert tuple(int(v[0]) for v in tasks.maze_cell_of(task, obs[:2])) == (1, 1)
+    assert tuple(int(v[0]) for v in tasks.maze_cell_of(task, env.unwrapped.goal)) == goal_cell
     assert env.unwrapped.continuing_task is False  # the episode ends at the goal (P5)
     assert env.spec.max_episode_steps == task.max_episode_steps
 
 
 def test_antmaze_observation_is_d4rl_layout():
-    env = explore.make_env(explore.TASKS["antmaze-large-diverse-v2"])
+    env = tasks.make_env(tasks.TASKS["antmaze-large-diverse-v2"])
     obs, _ = env.reset(seed=3)
     assert obs.shape == (29,) and obs.dtype == np.float32  # 27-dim ant state without contact forces (P8), xy first
     np.testing.assert_allclose(obs[:2], env.unwrapped.data.qpos[:2], atol=1e-6)
@@ -69,13 +71,13 @@ def test_antmaze_observation_is_d4rl_layout():
 
 def test_cell_helper_matches_gymnasium_robotics():
     for name in ("antmaze-large-diverse-v2", "pointmaze-medium-v2"):
-        task = explore.TASKS[name]
-        maze = explore.make_env(task).unwrapped.maze
+        task = tasks.TASKS[name]
+        maze = tasks.make_env(task).unwrapped.maze
         cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
         centres = np.array([maze.cell_rowcol_to_xy(np.array(cell)) for cell in cells])
         jitter = 0.49 * maze.maze_size_scaling * np.array([1.0, -1.0])  # still inside the same cell
         for offset in (0.0, jitter, -jitter):
-            row, col = explore.maze_cell_of(task, centres + offset)
+            row, col = tasks.maze_cell_of(task, centres + offset)
             assert list(zip(row, col)) == cells
 
 
@@ -88,19 +90,19 @@ def test_eval_maze_is_not_mirrored_against_the_collection_maze():
         "umaze": maps.U_MAZE,
     }
     for maze, layout in collection.items():
-        ours = explore.TASKS[f"antmaze-{maze}-v2"].maze_map
+        ours = tasks.TASKS[f"antmaze-{maze}-v2"].maze_map
         assert [[cell == 1 for cell in row] for row in ours] == [[cell == 1 for cell in row] for row in layout]
 
 
 def test_training_reward_convention():
-    assert explore.training_reward(explore.TASKS["antmaze-large-diverse-v2"], np.array([0.0, 1.0])).tolist() == [-1.0, 0.0]
-    assert explore.training_reward(explore.TASKS["pointmaze-umaze-v2"], 1.0) == 0.0
-    assert explore.training_reward(explore.TASKS["kitchen-mixed-v0"], 3.0) == 3.0
+    assert tasks.training_reward(tasks.TASKS["antmaze-large-diverse-v2"], np.array([0.0, 1.0])).tolist() == [-1.0, 0.0]
+    assert tasks.training_reward(tasks.TASKS["pointmaze-umaze-v2"], 1.0) == 0.0
+    assert tasks.training_reward(tasks.TASKS["kitchen-mixed-v0"], 3.0) == 3.0
 
 
 def test_timeout_is_not_a_terminal():
-    task = explore.TASKS["antmaze-tiny-v0"]
-    env = explore.make_env(task)
+    task = tasks.TASKS["antmaze-tiny-v0"]
+    env = tasks.make_env(task)
     env.reset(seed=0)
     for _ in range(task.max_episode_steps):
         _, reward, terminated, truncated, info = env.step(np.zeros(8))
@@ -108,8 +110,8 @@ def test_timeout_is_not_a_terminal():
 
 
 def test_kitchen_envs_and_observation():
-    task = explore.TASKS["kitchen-mixed-v0"]
-    train_env, eval_env = explore.make_env(task), explore.make_env(task, eval_env=True)
+    task = tasks.TASKS["kitchen-mixed-v0"]
+    train_env, eval_env = tasks.make_env(task), tasks.make_env(task, eval_env=True)
     obs, _ = train_env.reset(seed=0)
     qpos = train_env.unwrapped.data.qpos  # 9 robot joints, then 21 object joints
     assert obs.shape == (30,) and len(qpos) == 30
@@ -117,7 +119,7 @@ def test_kitchen_envs_and_observation():
     assert not train_env.unwrapped.remove_task_when_completed and not train_env.unwrapped.terminate_on_tasks_completed
     assert eval_env.unwrapped.remove_task_when_completed and eval_env.unwrapped.terminate_on_tasks_completed
     _, _, _, _, info = train_env.step(np.zeros(9))
-    assert explore.episode_success(task, info) is False
+    assert tasks.episode_success(task, info) is False
 
 
 def check_boundaries(data, num_episodes):
@@ -129,21 +131,21 @@ def check_boundaries(data, num_episodes):
 
 
 def test_minari_flattening_and_boundaries(datasets):
-    task = explore.TASKS["antmaze-tiny-v0"]
-    data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])[0]
+    task = tasks.TASKS["antmaze-tiny-v0"]
+    data = tasks.load_dataset(task, tasks.make_env(task), datasets["antmaze_id"])[0]
     assert data.observations.shape == (2000, 29) and data.actions.shape == (2000, 8)
     assert np.flatnonzero(data.episode_ends).tolist() == list(range(99, 2000, 100))
     check_boundaries(data, 20)
-    by_directory = explore.load_dataset(
-        task, explore.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"])
-    )[0]
+    by_directory = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"]))[
+        0
+    ]
     np.testing.assert_array_equal(by_directory.observations, data.observations)
 
 
 def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
-    task = explore.TASKS["antmaze-tiny-v0"]
-    minari_data = explore.load_dataset(task, explore.make_env(task), datasets["antmaze_id"])[0]
-    data = explore.load_dataset(task, explore.make_env(task), dataset_path=str(datasets["hdf5"]))[0]
+    task = tasks.TASKS["antmaze-tiny-v0"]
+    minari_data = tasks.load_dataset(task, tasks.make_env(task), datasets["antmaze_id"])[0]
+    data = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(datasets["hdf5"]))[0]
     # d4rl.qlearning_dataset drops the step at each timeout (its next observation is the next episode's first)
     assert len(data.observations) == 2000 - 20
     check_boundaries(data, 20)
@@ -153,12 +155,12 @@ def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
     np.testing.assert_array_equal(data.next_observations, minari_data.next_observations[keep])
     with h5py.File(datasets["hdf5"]) as file:
         np.savez(tmp_path / "same.npz", **{key: file[key][()] for key in file})
-    from_npz = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "same.npz"))[0]
+    from_npz = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "same.npz"))[0]
     np.testing.assert_array_equal(from_npz.observations, data.observations)
     # without a `timeouts` key, qlearning_dataset's step counter (the task's episode length) finds the same boundaries
     with h5py.File(datasets["hdf5"]) as file:
         np.savez(tmp_path / "no_timeouts.npz", **{key: file[key][()] for key in file if key != "timeouts"})
-    counted = explore.load_dataset(task, explore.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))[0]
+    counted = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))[0]
     np.testing.assert_array_equal(counted.observations, data.observations)
     np.testing.assert_array_equal(counted.episode_ends, data.episode_ends)
 

@@ -8,6 +8,8 @@ import pytest
 import torch
 from conftest import check_resume_at_an_episode_end, import_script, only_run, read_scalars, run_script
 
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
+
 hilp_offline = import_script("hilp_offline")
 TINY = ["--offline-steps", 40, "--hilp-log-frequency", 20, "--hilp-batch-size", 64, "--hilp-hidden-dim", 16,
         "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 2,
@@ -101,7 +103,7 @@ def test_skill_reward_and_directions():
     assert torch.equal(zero, torch.zeros(2, 4))  # the zero vector stays zero, no NaN
     # relabelled segment: the label is tanh of the unit direction phi(s_t+H) - phi(s_t)
     rng = np.random.default_rng(0)
-    dataset = hilp_offline.Dataset(rng.standard_normal((8, 3), np.float32), np.zeros((8, 2), np.float32),
+    dataset = tasks.Dataset(rng.standard_normal((8, 3), np.float32), np.zeros((8, 2), np.float32),
                                    -np.ones(8, np.float32), np.zeros(8, bool), rng.standard_normal((8, 3), np.float32),
                                    np.eye(8, dtype=bool)[7])  # fmt: skip
     starts = hilp_offline.segment_starts(dataset.episode_ends, 4)
@@ -120,7 +122,7 @@ def random_dataset(size=200, episode_length=50):
     ends = np.zeros(size, dtype=bool)
     ends[episode_length - 1 :: episode_length] = True
     obs = rng.standard_normal((size, 3)).astype(np.float32)
-    return hilp_offline.Dataset(obs, rng.uniform(-1, 1, (size, 2)).astype(np.float32), -np.ones(size, np.float32),
+    return tasks.Dataset(obs, rng.uniform(-1, 1, (size, 2)).astype(np.float32), -np.ones(size, np.float32),
                                 np.zeros(size, bool), rng.standard_normal((size, 3)).astype(np.float32), ends)  # fmt: skip
 
 

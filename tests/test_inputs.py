@@ -19,6 +19,8 @@ import pytest
 import torch
 from conftest import REPO, TIMING_TAGS, import_script, only_run, read_scalars, run_script
 
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
+
 SCRIPTS = {name: import_script(name) for name in ("explore_baseline", "supe", "online_traj_skill", "hilp_offline")}
 
 
@@ -136,8 +138,7 @@ def test_the_wrong_kind_of_file_is_named(tmp_path, capsys, monkeypatch):
 
 
 def test_malformed_dataset_files_are_refused(tmp_path, capsys):
-    explore = SCRIPTS["explore_baseline"]
-    task = explore.TASKS["antmaze-tiny-v0"]
+    task = tasks.TASKS["antmaze-tiny-v0"]
     good = dict(observations=np.zeros((10, 29)), actions=np.zeros((10, 8)), rewards=np.zeros(10), terminals=np.zeros(10))
     cases = [
         (dict(good, observations=np.zeros(10)), "must be (steps, size)"),
@@ -147,7 +148,7 @@ def test_malformed_dataset_files_are_refused(tmp_path, capsys):
     ]
     for arrays, message in cases:
         np.savez(tmp_path / "data.npz", **arrays)
-        code, err = refusal(capsys, lambda: explore._read_d4rl_file(task, str(tmp_path / "data.npz")))
+        code, err = refusal(capsys, lambda: tasks._read_d4rl_file(task, str(tmp_path / "data.npz")))
         assert code == 2 and message in err, err
 
 

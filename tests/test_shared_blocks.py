@@ -17,8 +17,6 @@ ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py", "hilp_offline.p
 # block -> the scripts that must carry it; the first one is the canonical copy
 REQUIRED = {
     "args-common": ALL,
-    "tasks": ALL,
-    "load-dataset": ALL,
     "replay-buffer": ALL,
     "networks": ALL,
     "rnd": ALL,

@@ -8,6 +8,8 @@ import pytest
 import torch
 from conftest import SKILL_TINY, check_resume_at_an_episode_end, import_script, only_run, read_scalars, run_script
 
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
+
 supe = import_script("supe")
 TINY = SKILL_TINY + ["--rm-learning-starts", 150]
 EXPECTED = ["offline/recon_loss", "offline/kl_loss", "offline/step_time", "charts/SPS", "charts/episodic_return",
@@ -165,7 +167,7 @@ def tiny_dataset():
     rewards = -np.ones(n, dtype=np.float32)
     rewards[6] = 0.0
     actions = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
-    return supe.Dataset(observations, actions, rewards, terminals, next_observations, ends)
+    return tasks.Dataset(observations, actions, rewards, terminals, next_observations, ends)
 
 
 def test_relabelled_transition():
@@ -201,7 +203,7 @@ class ScriptedEnv:
 
 def test_meta_step_discounts_and_stops_at_termination():
     torch.manual_seed(0)
-    task = supe.TASKS["pointmaze-umaze-v2"]
+    task = tasks.TASKS["pointmaze-umaze-v2"]
     vae = supe.SkillVAE(4, 2, 16, 3, 4)
     obs, skill = np.zeros(4, dtype=np.float32), torch.zeros(1, 3)
     env = ScriptedEnv(goal_at=99)

@@ -6,15 +6,17 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO, explore
+from conftest import REPO
+
+import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 
 def make_dataset(dataset_id, seed, tmp_path):
     subprocess.run([sys.executable, str(REPO / "tools" / "make_maze_dataset.py"), "--env", "pointmaze-umaze-v2", "--num-steps",
                     "2500", "--episode-length", "1000", "--seed", str(seed), "--dataset-id", dataset_id], check=True,
                    cwd=tmp_path, capture_output=True)  # fmt: skip
-    task = explore.TASKS["pointmaze-umaze-v2"]
-    return explore.load_dataset(task, explore.make_env(task), dataset_id)[0]
+    task = tasks.TASKS["pointmaze-umaze-v2"]
+    return tasks.load_dataset(task, tasks.make_env(task), dataset_id)[0]
 
 
 def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets, tmp_path):
@@ -42,7 +44,7 @@ def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets
     switches = np.flatnonzero((infos["goal"][1:] != infos["goal"][:-1]).any(1))  # goal[t + 1] differs from goal[t]
     assert len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()  # when reached
     assert (episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]).all()  # stale (P6)
-    cells = set(zip(*explore.maze_cell_of(explore.TASKS["pointmaze-umaze-v2"], first.observations[:, :2])))
+    cells = set(zip(*tasks.maze_cell_of(tasks.TASKS["pointmaze-umaze-v2"], first.observations[:, :2])))
     assert cells == {(1, 1), (1, 2), (1, 3), (2, 3), (3, 1), (3, 2), (3, 3)}
     eval_env = dataset.recover_environment(eval_env=True).unwrapped  # the task's start and goal, ending at the goal
     assert eval_env.continuing_task is False and eval_env.maze.maze_map[3][1] == "g"
@@ -52,7 +54,7 @@ def test_planner_waypoints_follow_the_maze():
     sys.path.insert(0, str(REPO / "tools"))
     import make_maze_dataset
 
-    task = explore.TASKS["pointmaze-umaze-v2"]
+    task = tasks.TASKS["pointmaze-umaze-v2"]
     planner = make_maze_dataset.WaypointPlanner(task.maze_map, scale=1.0)
     start, goal = planner.centre_of((1, 1)), planner.centre_of((3, 1)) + 0.1
     # the U maze: from (1,1) the way to (3,1) goes right first, not through the wall below
@@ -344,7 +346,7 @@ def import_probe():
 
 def test_hilp_probe_maze_distances():
     probe = import_probe()
-    task = explore.TASKS["pointmaze-umaze-v2"]
+    task = tasks.TASKS["pointmaze-umaze-v2"]
     distance = probe.cell_distances(task.maze_map, (1, 1))
     assert distance[(1, 3)] == 2 and distance[(3, 1)] == 6  # around the U, not through its wall
     assert len(distance) == sum(cell != 1 for row in task.maze_map for cell in row)
@@ -417,7 +419,7 @@ def test_constant_push_reaches_a_goal_straight_ahead_and_not_one_behind():
     spec = importlib.util.spec_from_file_location("constant_push", REPO / "benchmark" / "constant_push.py")
     constant_push = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(constant_push)
-    task = explore.TASKS["pointmaze-tiny-v0"]  # the goal is the cell right of the start
+    task = tasks.TASKS["pointmaze-tiny-v0"]  # the goal is the cell right of the start
     reached = constant_push.push(task, np.array([1.0, 0.0], np.float32), seed=0)
     assert reached is not None and 1 < reached < task.max_episode_steps
     assert constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None  # into the wall behind

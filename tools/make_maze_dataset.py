@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from train_ant_expert import Actor  # noqa: E402  (the directional ant policy)
 
-from explore_baseline import TASKS, D4RLAntMaze  # noqa: E402  (the task table and the D4RL ant's maze)
+from tasks import TASKS, D4RLAntMaze  # noqa: E402  (the task table and the D4RL ant's maze)
 
 
 @dataclass

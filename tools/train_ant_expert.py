@@ -212,7 +212,7 @@ def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, m
         for folder in (str(tools.parent), str(tools)):  # the data generator's planner and the scripts' D4RL-ant maze
             if folder not in sys.path:
                 sys.path.insert(0, folder)
-        from explore_baseline import TASKS, D4RLAntMaze
+        from tasks import TASKS, D4RLAntMaze
 
         maze_map = TASKS[f"antmaze-{maze}-diverse-v2"].maze_map
         layout = [[1 if cell == 1 else 0 for cell in row] for row in maze_map]
