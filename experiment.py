@@ -1,9 +1,43 @@
-"""What every run of the four method scripts does the same way. For now: the flag-range check."""
+"""What every run of the four method scripts does the same way, so that each script holds only its method: refuse a bad
+flag in one line, open the run folder and its TensorBoard writer, write and read checkpoints and skill files, evaluate a
+policy, and log the losses and the progress line. What a checkpoint holds is the method's own state: each script
+builds that dict itself.
 
+Checkpoints and skill files hold tensors and plain Python values only, and are read with `torch.load(weights_only=True)`:
+a file handed to --resume or --skill-checkpoint cannot run code.
+"""
+
+import importlib.metadata
 import importlib.util
 import os
+import shlex
+import signal
+import sys
+import time
 
-from tasks import fail
+import numpy as np
+import torch
+from torch.utils.tensorboard import SummaryWriter
+
+from tasks import episode_seed, episode_success, fail
+
+CHECKPOINT_FORMAT = 3  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
+# flags a resumed run may change: they do not alter what the run computes
+RESUME_MAY_DIFFER = {
+    "resume",
+    "total_timesteps",
+    "checkpoint_frequency",
+    "track",
+    "wandb_project_name",
+    "wandb_entity",
+    "capture_video",
+    "save_model",
+    "compile",
+    "matmul_precision",
+    "cuda",
+}
+LIBRARIES = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")  # recorded in every run
+newest_checkpoint = {}  # the path and step of the newest checkpoint this process wrote, for the interruption line
 
 
 def check_flags(args, ranges):
@@ -30,3 +64,219 @@ def check_flags(args, ranges):
     for flag, module in (("--track", "wandb"), ("--capture-video", "moviepy")):
         if getattr(args, flag[2:].replace("-", "_")) and importlib.util.find_spec(module) is None:
             fail(f"{flag} needs {module}: pip install {module}")
+
+
+def numpy_rng_state():
+    """NumPy's global generator state as plain values and a tensor (what the safe loader accepts)."""
+    name, keys, position, has_gauss, cached_gaussian = np.random.get_state()
+    keys = torch.from_numpy(keys.astype(np.int64))
+    return dict(name=name, keys=keys, position=int(position), has_gauss=has_gauss, cached_gaussian=cached_gaussian)
+
+
+def set_numpy_rng_state(state):
+    keys = state["keys"].numpy().astype(np.uint32)
+    np.random.set_state((state["name"], keys, state["position"], state["has_gauss"], state["cached_gaussian"]))
+
+
+def save_checkpoint(path, state):
+    """Write atomically (a run killed while saving keeps its previous checkpoint). `state` names its script."""
+    torch.save({"format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
+    os.replace(path + ".tmp", path)
+    offline = state.get("phase") == "offline"
+    newest_checkpoint.update(
+        path=path, step=f"offline step {state['offline_step']}" if offline else f"env step {state['global_step']}"
+    )
+
+
+def load_checkpoint(path, script, args):
+    """A checkpoint of this script with this run's settings; anything else is refused, naming every field that differs."""
+    if not os.path.isfile(path):
+        fail(f"--resume {path} does not exist")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(
+            f"cannot read checkpoint {path} safely ({type(error).__name__}): it is not a checkpoint of this version of "
+            "the scripts, and anything that holds code is refused"
+        )
+    if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
+        skills = isinstance(checkpoint, dict) and "skills" in checkpoint
+        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
+    if checkpoint.get("script") != script:
+        writer = checkpoint.get("script", "an older version of these scripts")
+        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
+    if checkpoint.get("format") != CHECKPOINT_FORMAT:
+        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
+    run_dir = f"runs/{checkpoint['run_name']}"
+    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
+        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
+    saved = checkpoint["args"]
+    differ = [field for field, value in vars(args).items() if field not in RESUME_MAY_DIFFER and saved.get(field) != value]
+    if differ:
+        changes = ", ".join(f"{field}={saved.get(field)!r}, this run has {field}={getattr(args, field)!r}" for field in differ)
+        fail(f"checkpoint {path} was made with {changes}; resume with the original run's flags")
+    return checkpoint
+
+
+def open_run(args, run_name, resuming, purge_step, device):
+    """The run folder and its TensorBoard writer (and wandb with --track), with every flag and the library versions as a
+    table. A new run never writes into an existing folder: the folder is created atomically, so two runs started in the
+    same second with the same name and seed cannot share one. A resume drops what the killed run logged after the
+    checkpoint. From here on, Ctrl-C or SIGTERM ends the run with one line: what was saved and how to resume."""
+    run_dir = f"runs/{run_name}"
+    if not resuming:
+        try:
+            os.makedirs("runs", exist_ok=True)
+            os.mkdir(run_dir)
+        except OSError as error:
+            if os.path.isdir(run_dir):  # another run's, or one started in the same second with this name and seed
+                fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
+            fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
+    if args.track:
+        import wandb
+
+        wandb.init(
+            project=args.wandb_project_name,
+            entity=args.wandb_entity,
+            sync_tensorboard=True,
+            config=vars(args),
+            name=run_name,
+            save_code=True,
+            resume="allow",
+        )
+    writer = SummaryWriter(run_dir, purge_step=purge_step)
+    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}}
+    table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
+    print(f"device: {device}, run: {run_dir}")
+    explain_interruptions(run_dir, args.checkpoint_frequency)
+    return writer
+
+
+def explain_interruptions(run_dir, checkpoint_frequency):
+    """Ctrl-C or SIGTERM (a scheduler's stop) end the run with one line, instead of a traceback from wherever it was."""
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    def hook(kind, error, trace):
+        if not issubclass(kind, KeyboardInterrupt):
+            return default_hook(kind, error, trace)
+        print(f"interrupted: {what_was_saved(run_dir, checkpoint_frequency)}", file=sys.stderr)
+
+    default_hook, sys.excepthook = sys.excepthook, hook
+    signal.signal(signal.SIGTERM, stop)
+
+
+def what_was_saved(run_dir, checkpoint_frequency):
+    """The newest checkpoint and the command that resumes from it, or that there is none; and the skills, if saved."""
+    skills = f"{run_dir}/skills.pt"
+    kept = f"; {skills} is kept (pass it as --skill-checkpoint)" if os.path.exists(skills) else ""
+    path = newest_checkpoint.get("path") or f"{run_dir}/checkpoint.pt"
+    if not os.path.exists(path):
+        return f"no checkpoint was saved (--checkpoint-frequency {checkpoint_frequency}){kept}"
+    argv, skip = [], False
+    for flag in sys.argv:  # the original command, without an earlier --resume
+        if skip or flag.startswith("--resume="):
+            skip = False
+            continue
+        skip = flag == "--resume"
+        argv += [] if skip else [flag]
+    where = newest_checkpoint.get("step", "saved before this start")
+    return f"{path} ({where}){kept}; resume with: python {shlex.join([*argv, '--resume', path])}"
+
+
+def save_skills(path, kind, settings, args, skills):
+    torch.save({"kind": kind, "settings": settings, "args": vars(args), "skills": skills.state_dict()}, path)
+    print(f"skills saved to {path} (reuse them with --skill-checkpoint {path})")
+
+
+def load_skills(path, skills, kind, expected):
+    """Load a skills.pt into `skills`, refusing one of another kind, made for another maze or with other settings."""
+    if not os.path.isfile(path):
+        fail(f"--skill-checkpoint {path} does not exist")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        fail(f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead")
+    if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
+        run = isinstance(saved, dict) and "run_name" in saved
+        fail(
+            f"{path} is not a skills.pt: "
+            + ("it is a run's checkpoint.pt, which goes to --resume" if run else "it holds no skills")
+        )
+    if saved.get("kind") != kind:
+        fail(f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {kind} ones")
+    for field, value in expected.items():
+        if saved["settings"].get(field) != value:
+            if field == "skill_maze":  # the layout itself is a long tuple: name the maze the run asks for
+                fail(f"skill checkpoint {path} was made for another maze or ant (--ant) than this run's")
+            made = f"{field}={saved['settings'].get(field)!r}"
+            fail(f"skill checkpoint {path} was made for {made}; this run needs {field}={value!r}")
+    skills.load_state_dict(saved["skills"])
+
+
+@torch.no_grad()
+def evaluate(task, env, policy, num_episodes, seed):
+    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes.
+    Episode i is reset with episode_seed(seed, i): every evaluation round passes its own `seed`."""
+    returns, lengths, successes = [], [], []
+    for episode in range(num_episodes):
+        obs, _ = env.reset(seed=episode_seed(seed, episode))
+        done, episode_return, length, success = False, 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, length))
+            episode_return, length = episode_return + float(reward), length + 1
+            success = success or episode_success(task, info)
+            done = terminated or truncated
+        returns.append(episode_return)
+        lengths.append(length)
+        successes.append(float(success))
+    return np.array(returns), np.array(lengths), np.array(successes)
+
+
+class Progress:
+    """What a run reports as it goes: every 100 env steps the newest losses and charts/SPS, every 1,000 a console line.
+    A loss that is not finite stops the run with its state saved. The ETA comes from the speed since this process's
+    first update: the warm-up before --learning-starts runs many times faster than learning."""
+
+    def __init__(self, writer, args, run_name, start_step):
+        self.writer, self.args, self.run_dir = writer, args, f"runs/{run_name}"
+        self.start_time, self.start_step = time.time(), start_step
+        self.last_line = (self.start_time, start_step)  # time and step of the last console line
+        self.learning_since = None  # time and step of this process's first update
+        if 0 < args.total_timesteps <= args.learning_starts:
+            never = f"--learning-starts {args.learning_starts} is not below --total-timesteps {args.total_timesteps}"
+            print(f"note: {never}: this run acts at random throughout and never learns")
+
+    def log(self, step_before, step, losses, checkpoint_state, last_eval_success, first_goal_step):
+        """After an env step (or a skill of several) from `step_before` to `step`."""
+        args, writer, learning = self.args, self.writer, step_before >= self.args.learning_starts
+        if learning and self.learning_since is None:
+            self.learning_since = (time.time(), step_before)
+        if step // 100 > step_before // 100:
+            for name, value in losses.items() if learning else ():
+                value = value.item()
+                if not np.isfinite(value):
+                    path = f"{self.run_dir}/checkpoint_nonfinite.pt"
+                    save_checkpoint(path, checkpoint_state(step))
+                    fail(f"losses/{name} is {value} at env step {step}; state saved to {path}")
+                writer.add_scalar(f"losses/{name}", value, step)
+            writer.add_scalar("charts/SPS", (step - self.start_step) / (time.time() - self.start_time), step)
+        if step // 1000 > step_before // 1000 or step >= args.total_timesteps:
+            now, (last_time, last_step) = time.time(), self.last_line
+            self.last_line = (now, step)
+            if self.learning_since is None:
+                eta = f"warm-up, learning from step {args.learning_starts}"
+            else:
+                speed = (step - self.learning_since[1]) / max(now - self.learning_since[0], 1e-9)
+                eta = f"ETA {max(args.total_timesteps - step, 0) / speed / 3600:.2f} h"
+            sps = (step - last_step) / (now - last_time)
+            line = f"step {step}/{args.total_timesteps}  SPS {sps:.1f}  {eta}  last eval success {last_eval_success:.2f}"
+            print(f"{line}  first goal {first_goal_step}", flush=True)
+
+    def done(self, step, last_eval_success, first_goal_step, skill_horizon=1):
+        past = step - self.args.total_timesteps
+        why = f" ({past} past --total-timesteps: the last skill's {skill_horizon} steps run whole)" if past > 0 else ""
+        final = f"final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}"
+        print(f"done at env step {step}{why}: {final}")

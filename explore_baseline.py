@@ -7,8 +7,6 @@ Docs: docs/explore_baseline.md
 Usage: python explore_baseline.py --env antmaze-large-diverse-v2
 """
 
-import importlib.metadata
-import importlib.util
 import os
 import random
 import time
@@ -20,20 +18,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
 
-from experiment import check_flags
-from tasks import (
-    episode_seed,
-    episode_success,
-    fail,
-    load_dataset,
-    make_env,
-    maze_cell_of,
-    resolve_task,
-    training_reward,
-)
+import experiment
+import tasks
 
 
 @dataclass
@@ -67,8 +55,9 @@ class Args:
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
     """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
-    checkpoint_frequency: int = 0
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
+    checkpoint_frequency: int = 10_000
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) and every N pretraining
+    steps; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
@@ -515,99 +504,10 @@ class ReplayBuffer:
 # [shared:replay-buffer] end
 
 
-# [shared:evaluate] begin
-@torch.no_grad()
-def evaluate(task, env, policy, num_episodes, seed):
-    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes.
-    Episode i is reset with episode_seed(seed, i): every evaluation round passes its own `seed`."""
-    returns, lengths, successes = [], [], []
-    for episode in range(num_episodes):
-        obs, _ = env.reset(seed=episode_seed(seed, episode))
-        done, episode_return, length, success = False, 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs, length))
-            episode_return, length = episode_return + float(reward), length + 1
-            success = success or episode_success(task, info)
-            done = terminated or truncated
-        returns.append(episode_return)
-        lengths.append(length)
-        successes.append(float(success))
-    return np.array(returns), np.array(lengths), np.array(successes)
-
-
-# [shared:evaluate] end
-
-
-# [shared:checkpoint] begin
-CHECKPOINT_FORMAT = 2  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
-RESUME_MAY_DIFFER = {
-    "resume",
-    "total_timesteps",
-    "checkpoint_frequency",
-    "track",
-    "wandb_project_name",
-    "wandb_entity",
-    "capture_video",
-    "save_model",
-    "compile",
-    "matmul_precision",
-    "cuda",
-}
-
-
-def save_checkpoint(path, state):
-    """Write atomically (a run killed while saving keeps its previous checkpoint), stamped with the script's name."""
-    torch.save({"script": os.path.basename(__file__), "format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
-    os.replace(path + ".tmp", path)
-
-
-def load_checkpoint(path, args):
-    """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
-    script = os.path.basename(__file__)
-    if not os.path.isfile(path):
-        fail(f"--resume {path} does not exist")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:
-        fail(f"cannot read checkpoint {path} ({type(error).__name__})")
-    if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
-        skills = isinstance(checkpoint, dict) and "skills" in checkpoint
-        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
-    if checkpoint.get("script") != script:
-        writer = checkpoint.get("script", "an older version of these scripts")
-        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
-    if checkpoint.get("format") != CHECKPOINT_FORMAT:
-        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
-    run_dir = f"runs/{checkpoint['run_name']}"
-    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
-        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
-    for field, value in vars(args).items():
-        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
-            fail(
-                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
-                "resume with the original run's flags"
-            )
-    return checkpoint
-
-
-def open_run_writer(run_name, resuming, purge_step):
-    """The run's TensorBoard writer: a new run never writes into an existing folder; a resume drops its killed tail."""
-    run_dir = f"runs/{run_name}"
-    if os.path.exists(run_dir) and not resuming:
-        fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
-    try:
-        return SummaryWriter(run_dir, purge_step=purge_step)
-    except OSError as error:
-        fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
-
-
-# [shared:checkpoint] end
-
-
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    check_flags(args, FLAG_RANGES)
-    task = resolve_task(args)
+    experiment.check_flags(args, FLAG_RANGES)
+    task = tasks.resolve_task(args)
 
     # TRY NOT TO MODIFY: seeding
     # [shared:seeding] begin
@@ -619,20 +519,20 @@ if __name__ == "__main__":
     set_matmul_precision(args.matmul_precision, device)
     # [shared:seeding] end
 
-    env = make_env(task)
+    env = tasks.make_env(task)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -action_dim / 2
-    checkpoint = load_checkpoint(args.resume, args) if args.resume else None
+    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args) if args.resume else None
     run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
 
     # ALGO LOGIC: offline data, labelled optimistically at every sampled batch (read before any run folder exists)
     offline_buffer, dataset_min_reward = None, 0.0
     if args.offline_ratio > 0:
-        dataset, data_task = load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        dataset, data_task = tasks.load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
         if data_task != task:  # the data was recorded on the D4RL ant
-            task, env = data_task, make_env(data_task)
-        rewards = training_reward(task, dataset.rewards)
+            task, env = data_task, tasks.make_env(data_task)
+        rewards = tasks.training_reward(task, dataset.rewards)
         offline_buffer = ReplayBuffer(obs_dim, action_dim, len(rewards), device)
         offline_buffer.extend(
             observations=dataset.observations,
@@ -647,34 +547,14 @@ if __name__ == "__main__":
 
     start_step = checkpoint["global_step"] if checkpoint else 0
     purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
-    # TRY NOT TO MODIFY: tracking
-    # [shared:tracking] begin
-    eval_env = make_env(
+    # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
+    eval_env = tasks.make_env(
         task,
         eval_env=True,
         video_folder=f"videos/{run_name}" if args.capture_video else None,
         episodes_per_video=args.eval_episodes,
     )
-    if args.track:
-        import wandb
-
-        wandb.init(
-            project=args.wandb_project_name,
-            entity=args.wandb_entity,
-            sync_tensorboard=True,
-            config=vars(args),
-            name=run_name,
-            save_code=True,
-            resume="allow",
-        )
-    writer = open_run_writer(run_name, args.resume is not None, purge_step)
-    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
-    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
-    writer.add_text(
-        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
-    )
-    print(f"device: {device}, run: runs/{run_name}")
-    # [shared:tracking] end
+    writer = experiment.open_run(args, run_name, args.resume is not None, purge_step, device)
 
     agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
@@ -705,13 +585,14 @@ if __name__ == "__main__":
             optimizer.load_state_dict(checkpoint["optimizers"][name])
         online_buffer.load_state_dict(checkpoint["online_buffer"])
         torch.set_rng_state(checkpoint["torch_rng"])
-        np.random.set_state(checkpoint["numpy_rng"])
+        experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
         last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
         return {
+            "script": os.path.basename(__file__),
             "args": vars(args),
             "run_name": run_name,
             "phase": "online",
@@ -723,9 +604,9 @@ if __name__ == "__main__":
             "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
             "online_buffer": online_buffer.state_dict(),
             "torch_rng": torch.get_rng_state(),
-            "numpy_rng": np.random.get_state(),
+            "numpy_rng": experiment.numpy_rng_state(),
             "first_goal_step": first_goal_step,
-            "last_eval_success": last_eval_success,
+            "last_eval_success": float(last_eval_success),
             "visited_cells": sorted(visited_cells),
         }
 
@@ -733,8 +614,7 @@ if __name__ == "__main__":
         return agent.actor.deterministic(torch.as_tensor(obs, device=device)[None])[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the number of env steps taken, as for every script)
-    start_time, needs_reset, global_step = time.time(), True, start_step
-    last_print_time, last_print_step = start_time, start_step
+    needs_reset, global_step, progress = True, start_step, experiment.Progress(writer, args, run_name, start_step)
     # the checkpoint's step had its evaluation before the checkpoint was written
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
@@ -742,8 +622,9 @@ if __name__ == "__main__":
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            returns, lengths, successes = evaluate(
-                task, eval_env, policy, args.eval_episodes, episode_seed(args.seed, 1, global_step)
+            # [shared:evaluation] begin
+            returns, lengths, successes = experiment.evaluate(
+                task, eval_env, policy, args.eval_episodes, tasks.episode_seed(args.seed, 1, global_step)
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
@@ -753,15 +634,18 @@ if __name__ == "__main__":
                 writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
             while next_eval <= global_step:
                 next_eval += args.eval_frequency
+            # [shared:evaluation] end
         if global_step >= args.total_timesteps:
             break
+        # [shared:episode-start] begin
         if needs_reset:
             if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
-                save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+                experiment.save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
-            obs, _ = env.reset(seed=episode_seed(args.seed, 0, episode_index))
+            obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
             episode_index, needs_reset = episode_index + 1, False
+        # [shared:episode-start] end
 
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         if global_step < args.learning_starts:
@@ -770,21 +654,23 @@ if __name__ == "__main__":
             with torch.no_grad():
                 action = agent.actor.sample(obs_tensor)[0][0].cpu().numpy()
         if free_cells:
-            visited_cells.add(tuple(int(v[0]) for v in maze_cell_of(task, obs[:2])))
+            visited_cells.add(tuple(int(v[0]) for v in tasks.maze_cell_of(task, obs[:2])))
         next_obs, reward, terminated, truncated, info = env.step(action)
         # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
-        online_buffer.add(obs, action, training_reward(task, reward), 1.0 - float(terminated), next_obs)
+        online_buffer.add(obs, action, tasks.training_reward(task, reward), 1.0 - float(terminated), next_obs)
         newest = (obs_tensor, torch.as_tensor(action, dtype=torch.float32, device=device)[None])
         global_step += 1
-        if episode_success(task, info) and first_goal_step is None:
+        # [shared:episode-end] begin
+        if tasks.episode_success(task, info) and first_goal_step is None:
             first_goal_step = global_step
             writer.add_scalar("charts/first_goal_env_step", first_goal_step, global_step)
         obs = next_obs
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
             writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
-            writer.add_scalar("charts/episodic_success", float(episode_success(task, info)), global_step)
+            writer.add_scalar("charts/episodic_success", float(tasks.episode_success(task, info)), global_step)
             needs_reset = True
+        # [shared:episode-end] end
 
         # ALGO LOGIC: training, one update call (UTD critic minibatches) per env step
         if step_before >= args.learning_starts:
@@ -809,36 +695,16 @@ if __name__ == "__main__":
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
         if step_before >= args.rnd_learning_starts:  # RND trains on the single newest transition
+            # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
             rnd_loss.backward()
             optimizers["rnd"].step()
             losses["rnd_loss"] = rnd_loss.detach()
+            # [shared:rnd-step] end
 
-        # TRY NOT TO MODIFY: logging
-        # [shared:logging] begin
-        if global_step // 100 > step_before // 100:  # every 100 env steps
-            if step_before >= args.learning_starts:
-                for name, value in losses.items():
-                    value = value.item()
-                    if not np.isfinite(value):
-                        save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step))
-                        fail(
-                            f"losses/{name} is {value} at env step {global_step}; "
-                            f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
-                        )
-                    writer.add_scalar(f"losses/{name}", value, global_step)
-            writer.add_scalar("charts/SPS", (global_step - start_step) / (time.time() - start_time), global_step)
-        if global_step // 1000 > step_before // 1000 or global_step >= args.total_timesteps:
-            recent_sps = (global_step - last_print_step) / (time.time() - last_print_time)  # since the last line
-            last_print_time, last_print_step = time.time(), global_step
-            eta = (args.total_timesteps - global_step) / recent_sps
-            print(
-                f"step {global_step}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
-                f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
-                flush=True,
-            )
-        # [shared:logging] end
+        # TRY NOT TO MODIFY: losses and SPS every 100 env steps, a console line every 1,000
+        progress.log(step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step)
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
@@ -852,7 +718,7 @@ if __name__ == "__main__":
             model_path,
         )
         print(f"model saved to {model_path}")
-    print(f"done: final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}")
+    progress.done(global_step, last_eval_success, first_goal_step)
     env.close()
     eval_env.close()
     writer.close()

@@ -9,8 +9,6 @@ Docs: docs/online_traj_skill.md
 Usage: python online_traj_skill.py --env antmaze-large-diverse-v2
 """
 
-import importlib.metadata
-import importlib.util
 import os
 import random
 import time
@@ -25,17 +23,8 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
 
-from experiment import check_flags
-from tasks import (
-    episode_seed,
-    episode_success,
-    fail,
-    load_dataset,
-    make_env,
-    maze_cell_of,
-    resolve_task,
-    training_reward,
-)
+import experiment
+import tasks
 
 
 @dataclass
@@ -69,8 +58,9 @@ class Args:
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
     """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
-    checkpoint_frequency: int = 0
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) or pretraining steps"""
+    checkpoint_frequency: int = 10_000
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) and every N pretraining
+    steps; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
@@ -423,7 +413,7 @@ def run_skill(env, act, obs, skill, task, horizon, gamma, device):
         positions.append(obs[:2])
         action = act(torch.as_tensor(obs, device=device)[None], skill)[0].cpu().numpy()
         obs, env_reward, terminated, truncated, info = env.step(action)
-        reward += gamma**k * training_reward(task, env_reward)
+        reward += gamma**k * tasks.training_reward(task, env_reward)
         if terminated or truncated:
             break
     return obs, reward, terminated, truncated, info, k + 1, positions
@@ -531,7 +521,7 @@ SKILL_KIND = "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj
 def skill_settings(args, task, obs_dim, action_dim):
     """What shapes the skills; a skills.pt made with other values is refused."""
     settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
-    return dict(skill_maze=skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
+    return dict(skill_maze=tasks.skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
 
 
 def draw_distinct(n, k):
@@ -549,7 +539,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
     runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
     if len(starts) == 0:
-        fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
+        tasks.fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
     first_step = 1
     if resume:
@@ -557,6 +547,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
         optimizer.load_state_dict(resume["skills_optimizer"])
         torch.set_rng_state(resume["torch_rng"])  # nothing below draws random numbers before the first step
         first_step = resume["offline_step"] + 1
+        print(f"resumed {args.resume} at offline step {resume['offline_step']}")
     writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
     observations = torch.as_tensor(dataset.observations)
     actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
@@ -571,7 +562,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
         if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
             step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
             if not np.isfinite(loss.item()):
-                fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
+                tasks.fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
             writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
             writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
             writer.add_scalar("offline/step_time", step_time, offline_step)
@@ -588,9 +579,10 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
                 "skills_optimizer": optimizer.state_dict(),
                 "torch_rng": torch.get_rng_state(),
             }
-            save_checkpoint(
+            experiment.save_checkpoint(
                 f"runs/{run_name}/checkpoint.pt",
                 {
+                    "script": os.path.basename(__file__),
                     "args": vars(args),
                     "run_name": run_name,
                     "phase": "offline",
@@ -659,137 +651,12 @@ class ReplayBuffer:
 # [shared:replay-buffer] end
 
 
-# [shared:evaluate] begin
-@torch.no_grad()
-def evaluate(task, env, policy, num_episodes, seed):
-    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes.
-    Episode i is reset with episode_seed(seed, i): every evaluation round passes its own `seed`."""
-    returns, lengths, successes = [], [], []
-    for episode in range(num_episodes):
-        obs, _ = env.reset(seed=episode_seed(seed, episode))
-        done, episode_return, length, success = False, 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs, length))
-            episode_return, length = episode_return + float(reward), length + 1
-            success = success or episode_success(task, info)
-            done = terminated or truncated
-        returns.append(episode_return)
-        lengths.append(length)
-        successes.append(float(success))
-    return np.array(returns), np.array(lengths), np.array(successes)
-
-
-# [shared:evaluate] end
-
-
-# [shared:checkpoint] begin
-CHECKPOINT_FORMAT = 2  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
-RESUME_MAY_DIFFER = {
-    "resume",
-    "total_timesteps",
-    "checkpoint_frequency",
-    "track",
-    "wandb_project_name",
-    "wandb_entity",
-    "capture_video",
-    "save_model",
-    "compile",
-    "matmul_precision",
-    "cuda",
-}
-
-
-def save_checkpoint(path, state):
-    """Write atomically (a run killed while saving keeps its previous checkpoint), stamped with the script's name."""
-    torch.save({"script": os.path.basename(__file__), "format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
-    os.replace(path + ".tmp", path)
-
-
-def load_checkpoint(path, args):
-    """A checkpoint of this script with this run's settings; anything else is refused with the field that differs."""
-    script = os.path.basename(__file__)
-    if not os.path.isfile(path):
-        fail(f"--resume {path} does not exist")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:
-        fail(f"cannot read checkpoint {path} ({type(error).__name__})")
-    if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
-        skills = isinstance(checkpoint, dict) and "skills" in checkpoint
-        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
-    if checkpoint.get("script") != script:
-        writer = checkpoint.get("script", "an older version of these scripts")
-        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
-    if checkpoint.get("format") != CHECKPOINT_FORMAT:
-        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
-    run_dir = f"runs/{checkpoint['run_name']}"
-    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
-        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
-    for field, value in vars(args).items():
-        if field not in RESUME_MAY_DIFFER and checkpoint["args"].get(field) != value:
-            fail(
-                f"checkpoint {path} was made with {field}={checkpoint['args'].get(field)!r}, this run has {field}={value!r}; "
-                "resume with the original run's flags"
-            )
-    return checkpoint
-
-
-def open_run_writer(run_name, resuming, purge_step):
-    """The run's TensorBoard writer: a new run never writes into an existing folder; a resume drops its killed tail."""
-    run_dir = f"runs/{run_name}"
-    if os.path.exists(run_dir) and not resuming:
-        fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
-    try:
-        return SummaryWriter(run_dir, purge_step=purge_step)
-    except OSError as error:
-        fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
-
-
-# [shared:checkpoint] end
-
-
-# [shared:skills-file] begin
-def skill_maze(task):
-    """The maze layout without start and goal, and the ant: skills transfer across goals, never across mazes or ants."""
-    if not task.maze_map:
-        return task.name
-    layout = str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map))
-    return layout if task.ant in (None, "gymnasium") else f"{layout} on the {task.ant} ant"
-
-
-def save_skills(path, settings, args, skills):
-    torch.save({"kind": SKILL_KIND, "settings": settings, "args": vars(args), "skills": skills.state_dict()}, path)
-    print(f"skills saved to {path} (reuse them with --skill-checkpoint {path})")
-
-
-def load_skills(path, skills, expected):
-    """Load a skills.pt into `skills`, refusing one of another kind, made for another maze or with other settings."""
-    if not os.path.isfile(path):
-        fail(f"--skill-checkpoint {path} does not exist")
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        fail(f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead")
-    if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
-        fail(f"{path} is not a skills.pt: it holds no skills")
-    if saved.get("kind") != SKILL_KIND:
-        fail(f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {SKILL_KIND} ones")
-    for field, value in expected.items():
-        if saved["settings"].get(field) != value:
-            what = "another maze or ant (--ant)" if field == "skill_maze" else f"{field}={saved['settings'].get(field)!r}"
-            fail(f"skill checkpoint {path} was made for {what}; this run needs {field}={value!r}")
-    skills.load_state_dict(saved["skills"])
-
-
-# [shared:skills-file] end
-
-
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    check_flags(args, FLAG_RANGES)
-    task = resolve_task(args)
+    experiment.check_flags(args, FLAG_RANGES)
+    task = tasks.resolve_task(args)
     if task.max_episode_steps % args.skill_horizon:
-        fail(
+        tasks.fail(
             f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
         )
 
@@ -803,11 +670,11 @@ if __name__ == "__main__":
     set_matmul_precision(args.matmul_precision, device)
     # [shared:seeding] end
 
-    env = make_env(task)
+    env = tasks.make_env(task)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -args.skill_dim / 2
-    checkpoint = load_checkpoint(args.resume, args) if args.resume else None
+    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args) if args.resume else None
     run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
 
     # ALGO LOGIC: offline phase, the skills (the only use of the offline data in this baseline)
@@ -820,49 +687,29 @@ if __name__ == "__main__":
         vae.load_state_dict(checkpoint["vae"])
     dataset, starts = None, None
     if pretrain:
-        dataset, data_task = load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        dataset, data_task = tasks.load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
         if data_task != task:  # the data was recorded on the D4RL ant
-            task, env = data_task, make_env(data_task)
+            task, env = data_task, tasks.make_env(data_task)
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
     expected = skill_settings(args, task, obs_dim, action_dim)  # the skills must match the maze and ant of the data
     if args.skill_checkpoint and not checkpoint:
-        load_skills(args.skill_checkpoint, vae, expected)
+        experiment.load_skills(args.skill_checkpoint, vae, SKILL_KIND, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
     purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
-    # TRY NOT TO MODIFY: tracking
-    # [shared:tracking] begin
-    eval_env = make_env(
+    # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
+    eval_env = tasks.make_env(
         task,
         eval_env=True,
         video_folder=f"videos/{run_name}" if args.capture_video else None,
         episodes_per_video=args.eval_episodes,
     )
-    if args.track:
-        import wandb
-
-        wandb.init(
-            project=args.wandb_project_name,
-            entity=args.wandb_entity,
-            sync_tensorboard=True,
-            config=vars(args),
-            name=run_name,
-            save_code=True,
-            resume="allow",
-        )
-    writer = open_run_writer(run_name, args.resume is not None, purge_step)
-    libraries = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
-    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in libraries}}
-    writer.add_text(
-        "hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in settings.items())
-    )
-    print(f"device: {device}, run: runs/{run_name}")
-    # [shared:tracking] end
+    writer = experiment.open_run(args, run_name, args.resume is not None, purge_step, device)
 
     if pretrain:
         pretrain_skills(vae, dataset, starts, args, run_name, device, resume_pretraining)
-        save_skills(f"runs/{run_name}/skills.pt", expected, args, vae)
+        experiment.save_skills(f"runs/{run_name}/skills.pt", SKILL_KIND, expected, args, vae)
     vae.requires_grad_(False)
 
     del dataset
@@ -893,13 +740,14 @@ if __name__ == "__main__":
             optimizer.load_state_dict(checkpoint["optimizers"][name])
         online_buffer.load_state_dict(checkpoint["online_buffer"])
         torch.set_rng_state(checkpoint["torch_rng"])
-        np.random.set_state(checkpoint["numpy_rng"])
+        experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
         last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
         return {
+            "script": os.path.basename(__file__),
             "args": vars(args),
             "run_name": run_name,
             "phase": "online",
@@ -911,9 +759,9 @@ if __name__ == "__main__":
             "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
             "online_buffer": online_buffer.state_dict(),
             "torch_rng": torch.get_rng_state(),
-            "numpy_rng": np.random.get_state(),
+            "numpy_rng": experiment.numpy_rng_state(),
             "first_goal_step": first_goal_step,
-            "last_eval_success": last_eval_success,
+            "last_eval_success": float(last_eval_success),
             "visited_cells": sorted(visited_cells),
         }
 
@@ -927,8 +775,7 @@ if __name__ == "__main__":
         return vae.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
-    start_time, needs_reset, global_step = time.time(), True, start_step
-    last_print_time, last_print_step = start_time, start_step
+    needs_reset, global_step, progress = True, start_step, experiment.Progress(writer, args, run_name, start_step)
     # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
@@ -936,9 +783,10 @@ if __name__ == "__main__":
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(episode_seed(args.seed, 2, global_step))  # the decoder's evaluation samples
-            returns, lengths, successes = evaluate(
-                task, eval_env, policy, args.eval_episodes, episode_seed(args.seed, 1, global_step)
+            eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))  # the decoder's evaluation samples
+            # [shared:evaluation] begin
+            returns, lengths, successes = experiment.evaluate(
+                task, eval_env, policy, args.eval_episodes, tasks.episode_seed(args.seed, 1, global_step)
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
@@ -948,15 +796,18 @@ if __name__ == "__main__":
                 writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
             while next_eval <= global_step:
                 next_eval += args.eval_frequency
+            # [shared:evaluation] end
         if global_step >= args.total_timesteps:
             break
+        # [shared:episode-start] begin
         if needs_reset:
             if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
-                save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+                experiment.save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
-            obs, _ = env.reset(seed=episode_seed(args.seed, 0, episode_index))
+            obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
             episode_index, needs_reset = episode_index + 1, False
+        # [shared:episode-start] end
 
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         with torch.no_grad():
@@ -973,16 +824,18 @@ if __name__ == "__main__":
         newest = (obs_tensor, action)
         global_step += steps
         for position in positions if free_cells else ():
-            visited_cells.add(tuple(int(v[0]) for v in maze_cell_of(task, position)))
-        if episode_success(task, info) and first_goal_step is None:
+            visited_cells.add(tuple(int(v[0]) for v in tasks.maze_cell_of(task, position)))
+        # [shared:episode-end] begin
+        if tasks.episode_success(task, info) and first_goal_step is None:
             first_goal_step = global_step
             writer.add_scalar("charts/first_goal_env_step", first_goal_step, global_step)
         obs = next_obs
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
             writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
-            writer.add_scalar("charts/episodic_success", float(episode_success(task, info)), global_step)
+            writer.add_scalar("charts/episodic_success", float(tasks.episode_success(task, info)), global_step)
             needs_reset = True
+        # [shared:episode-end] end
 
         # ALGO LOGIC: training, `updates_per_step` update calls per high-level step
         if step_before >= args.learning_starts:
@@ -992,43 +845,23 @@ if __name__ == "__main__":
                     online = online._replace(rewards=online.rewards + rnd.bonus(online.observations, online.actions))
                 losses = rlpd_update(agent, optimizers, online, args, loss_fns)
         if step_before >= args.rnd_learning_starts:  # RND trains on the single newest high-level transition
+            # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
             rnd_loss.backward()
             optimizers["rnd"].step()
             losses["rnd_loss"] = rnd_loss.detach()
+            # [shared:rnd-step] end
 
-        # TRY NOT TO MODIFY: logging
-        # [shared:logging] begin
-        if global_step // 100 > step_before // 100:  # every 100 env steps
-            if step_before >= args.learning_starts:
-                for name, value in losses.items():
-                    value = value.item()
-                    if not np.isfinite(value):
-                        save_checkpoint(f"runs/{run_name}/checkpoint_nonfinite.pt", checkpoint_state(global_step))
-                        fail(
-                            f"losses/{name} is {value} at env step {global_step}; "
-                            f"state saved to runs/{run_name}/checkpoint_nonfinite.pt"
-                        )
-                    writer.add_scalar(f"losses/{name}", value, global_step)
-            writer.add_scalar("charts/SPS", (global_step - start_step) / (time.time() - start_time), global_step)
-        if global_step // 1000 > step_before // 1000 or global_step >= args.total_timesteps:
-            recent_sps = (global_step - last_print_step) / (time.time() - last_print_time)  # since the last line
-            last_print_time, last_print_step = time.time(), global_step
-            eta = (args.total_timesteps - global_step) / recent_sps
-            print(
-                f"step {global_step}/{args.total_timesteps}  SPS {recent_sps:.1f}  ETA {eta / 3600:.2f} h  "
-                f"last eval success {last_eval_success:.2f}  first goal {first_goal_step}",
-                flush=True,
-            )
-        # [shared:logging] end
+        # TRY NOT TO MODIFY: losses and SPS every 100 env steps, a console line every 1,000
+        progress.log(step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step)
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
         model = {"agent": agent.state_dict(), "vae": vae.state_dict(), "rnd": rnd.state_dict()}
         torch.save({"args": vars(args), **model}, model_path)
         print(f"model saved to {model_path}")
-    print(f"done: final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}")
+    progress.done(global_step, last_eval_success, first_goal_step, args.skill_horizon)
     env.close()
     eval_env.close()
     writer.close()

@@ -223,6 +223,14 @@ def episode_success(task, info):
     return bool(info["success"])
 
 
+def skill_maze(task):
+    """The maze layout without start and goal, and the ant: skills transfer across goals, never across mazes or ants."""
+    if not task.maze_map:
+        return task.name
+    layout = str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map))
+    return layout if task.ant in (None, "gymnasium") else f"{layout} on the {task.ant} ant"
+
+
 def episode_seed(*keys):
     """A reset seed that depends on every key (run seed, stream, episode...): seeds 1 and 2 share no episodes."""
     return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])

@@ -23,6 +23,7 @@ import tyro
 from scipy.stats import spearmanr
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import experiment  # noqa: E402
 import hilp_offline as hilp_script  # noqa: E402
 import tasks  # noqa: E402
 
@@ -87,7 +88,7 @@ def zero_shot_probe(hilp, task, num_episodes, seed, sample):
         action = hilp.act(obs, skill, generator) if sample else hilp.actor(obs, skill)[0].clamp(-1.0, 1.0)
         return action[0].numpy()
 
-    _, _, successes = hilp_script.evaluate(task, env, policy, num_episodes, seed)
+    _, _, successes = experiment.evaluate(task, env, policy, num_episodes, seed)
     env.close()
     return float(successes.mean())
 
@@ -98,7 +99,7 @@ def load_hilp(path, task, trained=True):
     shapes = [settings[key] for key in ("obs_dim", "action_dim", "hilp_hidden_dim", "skill_dim")]
     hilp = hilp_script.HILP(*shapes)
     if trained:
-        hilp_script.load_skills(path, hilp, {"skill_maze": hilp_script.skill_maze(task)})
+        experiment.load_skills(path, hilp, hilp_script.SKILL_KIND, {"skill_maze": tasks.skill_maze(task)})
     return hilp.eval()
 
 

@@ -19,7 +19,8 @@ import pytest
 import torch
 from conftest import REPO, TIMING_TAGS, import_script, only_run, read_scalars, run_script
 
-import tasks  # noqa: E402  (the repository is on sys.path via conftest)
+import experiment  # noqa: E402  (the repository is on sys.path via conftest)
+import tasks  # noqa: E402
 
 SCRIPTS = {name: import_script(name) for name in ("explore_baseline", "supe", "online_traj_skill", "hilp_offline")}
 
@@ -61,7 +62,7 @@ def test_every_numeric_flag_has_a_range_and_the_same_one_everywhere(name):
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_every_numeric_flag_outside_its_range_is_refused_by_name(name, capsys):
     module = SCRIPTS[name]
-    module.check_flags(module.Args(), module.FLAG_RANGES)  # the defaults pass
+    experiment.check_flags(module.Args(), module.FLAG_RANGES)  # the defaults pass
     base = module.Args(**({"offline_ratio": 0.0} if "offline_ratio" in module.FLAG_RANGES else {}))  # no cross-check
     for field, interval in module.FLAG_RANGES.items():
         integer = int in typing.get_args(module.Args.__dataclass_fields__[field].type) or (
@@ -69,10 +70,10 @@ def test_every_numeric_flag_outside_its_range_is_refused_by_name(name, capsys):
         )
         low = float(interval[1:-1].split(",")[0])
         if interval[0] == "[":  # the lowest allowed value is allowed
-            module.check_flags(dataclasses.replace(base, **{field: int(low) if integer else low}), {field: interval})
+            experiment.check_flags(dataclasses.replace(base, **{field: int(low) if integer else low}), {field: interval})
         for value in values_outside(interval, integer):
             args = dataclasses.replace(module.Args(), **{field: value})
-            code, err = refusal(capsys, lambda: module.check_flags(args, module.FLAG_RANGES))
+            code, err = refusal(capsys, lambda: experiment.check_flags(args, module.FLAG_RANGES))
             assert code == 2 and f"--{field.replace('_', '-')} {value}" in err and interval in err, err
 
 
@@ -87,7 +88,7 @@ def test_flag_combinations_that_mean_nothing_are_refused(capsys):
     ]
     for changes, message in cases:
         args = dataclasses.replace(supe.Args(), **changes)
-        code, err = refusal(capsys, lambda: supe.check_flags(args, supe.FLAG_RANGES))
+        code, err = refusal(capsys, lambda: experiment.check_flags(args, supe.FLAG_RANGES))
         assert code == 2 and message in err, err
 
 
@@ -101,40 +102,73 @@ def test_a_refused_start_leaves_no_run_folder(name, tmp_path):
 
 
 def test_a_checkpoint_is_resumed_only_by_the_script_that_wrote_it(tmp_path, capsys, monkeypatch):
-    supe, online = SCRIPTS["supe"], SCRIPTS["online_traj_skill"]
+    supe = SCRIPTS["supe"]
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "run-a").mkdir(parents=True)
     path = str(tmp_path / "runs" / "run-a" / "checkpoint.pt")
-    supe.save_checkpoint(path, {"args": vars(supe.Args()), "run_name": "run-a", "phase": "online"})
-    assert supe.load_checkpoint(path, supe.Args())["run_name"] == "run-a"
-    code, err = refusal(capsys, lambda: online.load_checkpoint(path, online.Args()))
+    state = {"script": "supe.py", "args": vars(supe.Args()), "run_name": "run-a", "phase": "online", "global_step": 0}
+    experiment.save_checkpoint(path, state)
+    assert experiment.load_checkpoint(path, "supe.py", supe.Args())["run_name"] == "run-a"
+    code, err = refusal(capsys, lambda: experiment.load_checkpoint(path, "online_traj_skill.py", supe.Args()))
     assert code == 2 and "written by supe.py, not by online_traj_skill.py" in err
-    supe.save_checkpoint(path, {"args": vars(supe.Args()), "run_name": "run-a", "format": 1})  # an older layout
-    assert "has format 1" in refusal(capsys, lambda: supe.load_checkpoint(path, supe.Args()))[1]
-    supe.save_checkpoint(path, {"args": vars(supe.Args(seed=7)), "run_name": "run-a"})
-    assert "made with seed=7, this run has seed=1" in refusal(capsys, lambda: supe.load_checkpoint(path, supe.Args()))[1]
+    experiment.save_checkpoint(path, {**state, "format": 1})  # an older layout
+    assert "has format 1" in refusal(capsys, lambda: experiment.load_checkpoint(path, "supe.py", supe.Args()))[1]
+    experiment.save_checkpoint(path, {**state, "args": vars(supe.Args(seed=7, gamma=0.9))})
+    err = refusal(capsys, lambda: experiment.load_checkpoint(path, "supe.py", supe.Args()))[1]
+    assert "seed=7, this run has seed=1" in err and "gamma=0.9, this run has gamma=0.99" in err  # every field at once
     # a copy of the run's folder elsewhere must not write into the folder of the same name here
     (tmp_path / "elsewhere" / "runs" / "run-a").mkdir(parents=True)
     copy = str(tmp_path / "elsewhere" / "runs" / "run-a" / "checkpoint.pt")
-    supe.save_checkpoint(copy, {"args": vars(supe.Args()), "run_name": "run-a"})
-    assert "another copy of the checkpoint's run" in refusal(capsys, lambda: supe.load_checkpoint(copy, supe.Args()))[1]
+    experiment.save_checkpoint(copy, state)
+    err = refusal(capsys, lambda: experiment.load_checkpoint(copy, "supe.py", supe.Args()))[1]
+    assert "another copy of the checkpoint's run" in err
+
+
+class RunsCode:
+    """What a hand-crafted checkpoint could pickle: unpickling it calls os.system."""
+
+    def __reduce__(self):
+        return (os.system, ("touch ran-code",))
+
+
+def test_a_checkpoint_that_would_run_code_is_refused_unread(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "checkpoint.pt"
+    torch.save({"script": "supe.py", "format": experiment.CHECKPOINT_FORMAT, "run_name": "x", "payload": RunsCode()}, path)
+    code, err = refusal(capsys, lambda: experiment.load_checkpoint(str(path), "supe.py", SCRIPTS["supe"].Args()))
+    assert code == 2 and "cannot read checkpoint" in err and "refused" in err
+    vae = SCRIPTS["supe"].SkillVAE(4, 2, 8, 8, 4)
+    assert "is not a skills.pt" in refusal(capsys, lambda: experiment.load_skills(str(path), vae, "trajectory-VAE", {}))[1]
+    assert not (tmp_path / "ran-code").exists()
+
+
+def test_the_numpy_generator_state_survives_the_safe_loader(tmp_path):
+    np.random.seed(3)
+    np.random.standard_normal()  # a cached Gaussian is part of the state
+    torch.save(experiment.numpy_rng_state(), tmp_path / "rng.pt")
+    expected = np.random.standard_normal(5)
+    experiment.set_numpy_rng_state(torch.load(tmp_path / "rng.pt", weights_only=True))
+    assert np.array_equal(np.random.standard_normal(5), expected)
 
 
 def test_the_wrong_kind_of_file_is_named(tmp_path, capsys, monkeypatch):
-    supe, hilp = SCRIPTS["supe"], SCRIPTS["hilp_offline"]
+    supe = SCRIPTS["supe"]
     monkeypatch.chdir(tmp_path)
     skills = tmp_path / "skills.pt"
-    hilp.save_skills(str(skills), {"skill_dim": 8}, hilp.Args(), torch.nn.Linear(2, 2))
+    experiment.save_skills(str(skills), "HILP", {"skill_dim": 8}, SCRIPTS["hilp_offline"].Args(), torch.nn.Linear(2, 2))
     capsys.readouterr()
     vae = supe.SkillVAE(4, 2, 8, 8, 4)
-    assert "holds HILP skills" in refusal(capsys, lambda: supe.load_skills(str(skills), vae, {}))[1]
-    assert "pass it as --skill-checkpoint" in refusal(capsys, lambda: supe.load_checkpoint(str(skills), supe.Args()))[1]
+    assert "holds HILP skills" in refusal(capsys, lambda: experiment.load_skills(str(skills), vae, "trajectory-VAE", {}))[1]
+    err = refusal(capsys, lambda: experiment.load_checkpoint(str(skills), "supe.py", supe.Args()))[1]
+    assert "pass it as --skill-checkpoint" in err
     run_checkpoint = tmp_path / "checkpoint.pt"
-    supe.save_checkpoint(str(run_checkpoint), {"args": {}, "run_name": "x", "numpy_rng": np.random.get_state()})
-    err = refusal(capsys, lambda: supe.load_skills(str(run_checkpoint), vae, {}))[1]
+    state = {"script": "supe.py", "args": {}, "run_name": "x", "global_step": 0, "numpy_rng": experiment.numpy_rng_state()}
+    experiment.save_checkpoint(str(run_checkpoint), state)
+    err = refusal(capsys, lambda: experiment.load_skills(str(run_checkpoint), vae, "trajectory-VAE", {}))[1]
     assert "is not a skills.pt" in err and "--resume" in err
     (tmp_path / "junk.pt").write_text("not a checkpoint")
-    assert "cannot read checkpoint" in refusal(capsys, lambda: supe.load_checkpoint(str(tmp_path / "junk.pt"), supe.Args()))[1]
+    err = refusal(capsys, lambda: experiment.load_checkpoint(str(tmp_path / "junk.pt"), "supe.py", supe.Args()))[1]
+    assert "cannot read checkpoint" in err
 
 
 def test_malformed_dataset_files_are_refused(tmp_path, capsys):
@@ -153,14 +187,14 @@ def test_malformed_dataset_files_are_refused(tmp_path, capsys):
 
 
 def test_a_new_run_never_writes_into_an_existing_folder(tmp_path, capsys, monkeypatch):
-    explore = SCRIPTS["explore_baseline"]
+    args = SCRIPTS["explore_baseline"].Args()
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "taken").mkdir(parents=True)
-    assert "exists already" in refusal(capsys, lambda: explore.open_run_writer("taken", False, None))[1]
+    assert "exists already" in refusal(capsys, lambda: experiment.open_run(args, "taken", False, None, "cpu"))[1]
     (tmp_path / "blocked").mkdir()
     monkeypatch.chdir(tmp_path / "blocked")
     Path("runs").write_text("a file where the runs folder should be")
-    assert "cannot create the run folder" in refusal(capsys, lambda: explore.open_run_writer("new", False, None))[1]
+    assert "cannot create the run folder" in refusal(capsys, lambda: experiment.open_run(args, "new", False, None, "cpu"))[1]
 
 
 def test_the_dataset_generator_refuses_bad_input_before_collecting(tmp_path):

@@ -1,7 +1,10 @@
 """Every `# [shared:<name>] begin/end` block must be byte-identical in every script that has it.
 
-To change shared code, edit it in one script, then copy it to the others: `python tests/test_shared_blocks.py --write`
-copies each block from the first file listed for it in REQUIRED. `--sizes` prints each script's lines by block.
+To change shared code, edit it in one script, then copy it to the others:
+    python tests/test_shared_blocks.py --write supe.py
+copies every block of supe.py that the other scripts hold in another version. It never overwrites an edit silently:
+a block that another script also edited (its copy is neither the edited one nor the version the rest still hold) is
+refused, naming which scripts hold which version. `--sizes` prints each script's lines by block.
 """
 
 import difflib
@@ -26,12 +29,11 @@ REQUIRED = {
     "reward-model": ["explore_baseline.py", "supe.py", "hilp_offline.py"],
     "rlpd-agent": ALL,
     "offline-labels": ["explore_baseline.py", "supe.py", "hilp_offline.py"],
-    "evaluate": ALL,
-    "checkpoint": ALL,
-    "skills-file": ["supe.py", "online_traj_skill.py", "hilp_offline.py"],
     "seeding": ALL,
-    "tracking": ALL,
-    "logging": ALL,
+    "evaluation": ALL,
+    "episode-start": ALL,
+    "episode-end": ALL,
+    "rnd-step": ALL,
 }
 
 
@@ -84,24 +86,59 @@ def test_the_check_catches_drift_and_missing_markers(tmp_path):
         blocks(tmp_path / "d.py")
 
 
-def write():
-    for block, files in REQUIRED.items():
-        canonical = blocks(REPO / files[0])[block]
-        for name in files[1:]:
-            path = REPO / name
-            text = path.read_text()
-            pattern = re.compile(
-                rf"(^[ \t]*# \[shared:{re.escape(block)}\] begin\n).*?(^[ \t]*# \[shared:{re.escape(block)}\] end$)",
-                re.M | re.S,
-            )
-            path.write_text(pattern.sub(lambda m: m[1] + canonical + m[2], text, count=1))
-            print(f"[shared:{block}] {files[0]} -> {name}")
+def replace_block(path, block, body):
+    pattern = rf"(^[ \t]*# \[shared:{re.escape(block)}\] begin\n).*?(^[ \t]*# \[shared:{re.escape(block)}\] end$)"
+    text = path.read_text()
+    path.write_text(re.sub(pattern, lambda m: m[1] + body + m[2], text, count=1, flags=re.M | re.S))
+
+
+def write(source, folder=REPO, required=REQUIRED):
+    """Copy the blocks of `source` (the script that was edited) to the other scripts that hold them. A block whose
+    other copies are not all one version (a second edit somewhere) is refused for every script, and reported."""
+    copied, refused = [], []
+    for block, owners in required.items():
+        if source not in owners:
+            continue
+        edited = blocks(Path(folder) / source)[block]
+        others = {name: blocks(Path(folder) / name)[block] for name in owners if name != source}
+        stale = [name for name, body in others.items() if body != edited]
+        if not stale:
+            continue
+        if len({others[name] for name in stale}) > 1 or len(stale) < len(others):  # another copy was edited too
+            versions = {}
+            for name, body in {source: edited, **others}.items():
+                versions.setdefault(body, []).append(name)
+            listing = "; ".join(", ".join(names) for names in versions.values())
+            refused.append(f"[shared:{block}] has {len(versions)} versions ({listing}): merge them by hand")
+            continue
+        for name in stale:
+            replace_block(Path(folder) / name, block, edited)
+        copied.append(f"[shared:{block}] {source} -> {', '.join(stale)}")
+    print("\n".join(copied) or f"nothing to copy: every block of {source} is the same everywhere")
+    for line in refused:
+        print(f"refused: {line}", file=sys.stderr)
+    return not refused
+
+
+def test_write_copies_an_edit_and_refuses_to_overwrite_a_second_one(tmp_path, capsys):
+    body = "def f():\n    return 1\n"
+    for name in ("a.py", "b.py", "c.py"):
+        (tmp_path / name).write_text(f"# [shared:demo] begin\n{body}# [shared:demo] end\n")
+    required = {"demo": ["a.py", "b.py", "c.py"]}
+    replace_block(tmp_path / "b.py", "demo", body.replace("1", "2"))  # the edit
+    assert write("b.py", tmp_path, required)
+    assert all("return 2" in (tmp_path / name).read_text() for name in ("a.py", "c.py"))
+    assert "[shared:demo] b.py -> a.py, c.py" in capsys.readouterr().out
+    replace_block(tmp_path / "a.py", "demo", body.replace("1", "3"))  # two edits: a.py and c.py
+    replace_block(tmp_path / "c.py", "demo", body.replace("1", "4"))
+    assert not write("a.py", tmp_path, required)
+    assert "return 4" in (tmp_path / "c.py").read_text() and "return 2" in (tmp_path / "b.py").read_text()
+    assert "3 versions (a.py; b.py; c.py)" in capsys.readouterr().err
 
 
 def sizes():
     """A markdown table: each script's lines, its plumbing blocks, its algorithm blocks, and the rest (its own code)."""
-    plumbing = ["args-common", "tasks", "load-dataset", "replay-buffer", "evaluate", "checkpoint", "skills-file"]
-    plumbing += ["seeding", "tracking", "logging"]
+    plumbing = ["args-common", "replay-buffer", "seeding", "evaluation", "episode-start", "episode-end"]
     print("| script | lines | plumbing blocks | shared algorithm blocks | its own code, Args and main block |")
     print("|-|-|-|-|-|")
     for name in ALL:
@@ -114,6 +151,10 @@ def sizes():
 
 
 if __name__ == "__main__" and "--write" in sys.argv:
-    write()
+    source = sys.argv[sys.argv.index("--write") + 1] if sys.argv.index("--write") + 1 < len(sys.argv) else None
+    if source not in ALL:
+        print(f"error: --write needs the script you edited, one of {', '.join(ALL)}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(0 if write(source) else 1)
 if __name__ == "__main__" and "--sizes" in sys.argv:
     sizes()

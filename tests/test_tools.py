@@ -359,7 +359,7 @@ def test_hilp_probe_zero_shot_steers_by_phi_of_goal_minus_phi_of_state(sample):
     probe = import_probe()
     # the goal lies left of the start at x > 0: a rule that ignored phi(s) (z = unit(phi(g))) would steer into the wall
     corridor = ((1,) * 6, (1, 0, 0, "g", "r", 1), (1,) * 6)
-    task = probe.hilp_script.Task("corridor", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
+    task = tasks.Task("corridor", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
 
     class StraightToGoal:  # phi = xy and the skill executed as the action: reaches the goal of an open corridor
         def __init__(self):
@@ -385,9 +385,9 @@ def test_hilp_probe_zero_shot_steers_by_phi_of_goal_minus_phi_of_state(sample):
     steering = StraightToGoal()
     assert probe.zero_shot_probe(steering, task, num_episodes=3, seed=0, sample=sample) == 1.0
     assert probe.zero_shot_probe(Still(), task, num_episodes=3, seed=0, sample=sample) == 0.0
-    env = probe.hilp_script.make_env(task, eval_env=True)  # each episode's goal, read after its own reset
+    env = tasks.make_env(task, eval_env=True)  # each episode's goal, read after its own reset
     for episode in range(3):
-        env.reset(seed=probe.hilp_script.episode_seed(0, episode))
+        env.reset(seed=tasks.episode_seed(0, episode))
         goal = np.float32([*env.unwrapped.goal, 0.0, 0.0]).tolist()
         assert goal in steering.seen, f"episode {episode} did not steer to its own goal"
 
