@@ -145,6 +145,8 @@ def open_run(args, run_name, resuming, purge_step, device):
             resume="allow",
         )
     writer = SummaryWriter(run_dir, purge_step=purge_step)
+    with open(f"{run_dir}/command.txt", "a") as file:  # the script and its flags, a line per start (tools read it)
+        file.write(shlex.join(["python", *sys.argv]) + "\n")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}}
     table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)

@@ -156,7 +156,7 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
     assert info["success"] and np.linalg.norm(unwrapped.goal - unwrapped.data.qpos[:2]) > 0.5
 
     train(tmp_path / "base", "--total-timesteps", 400, cwd=tmp_path)
-    base = torch.load(tmp_path / "base" / "checkpoint.pt", weights_only=False)["agent"]
+    base = torch.load(tmp_path / "base" / "checkpoint.pt", weights_only=True)["agent"]
     tuned = train(
         tmp_path / "tuned",
         "--total-timesteps",

@@ -111,7 +111,7 @@ def test_resume_gives_the_same_losses(datasets, tmp_path):
     full_dir = only_run(tmp_path / "full")
     checkpoint = tmp_path / "checkpoint.pt"
     shutil.copy(full_dir / "checkpoint.pt", checkpoint)
-    resumed_at = torch.load(checkpoint, weights_only=False)["global_step"]
+    resumed_at = torch.load(checkpoint, weights_only=True)["global_step"]
     assert resumed_at == 300  # the first episode start (every 100 steps) at or after step 250
     # a killed run restarts from its checkpoint in a fresh process (here in another folder, to keep both logs)
     run_script("explore_baseline.py", *args, "--resume", checkpoint, cwd=tmp_path / "resumed")

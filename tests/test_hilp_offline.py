@@ -194,7 +194,7 @@ def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
             "--checkpoint-frequency", 30, "--hilp-fixed-skills"]  # fmt: skip
     run_script("hilp_offline.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
-    assert torch.load(full_dir / "checkpoint.pt", weights_only=False)["offline_step"] == 30
+    assert torch.load(full_dir / "checkpoint.pt", weights_only=True)["offline_step"] == 30
     run_script("hilp_offline.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     resumed_dir = only_run(tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(resumed_dir)

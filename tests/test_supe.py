@@ -56,7 +56,7 @@ def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
             "--checkpoint-frequency", 40]  # fmt: skip
     run_script("supe.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
-    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=True)
     assert checkpoint["phase"] == "offline" and checkpoint["offline_step"] == 40
     run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     resumed_dir = only_run(tmp_path / "resumed")
@@ -73,7 +73,7 @@ def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path)
             "--skill-checkpoint", supe_run / "skills.pt"]  # fmt: skip
     run_script("supe.py", *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
-    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(full_dir / "checkpoint.pt", weights_only=True)
     assert checkpoint["phase"] == "online" and checkpoint["global_step"] == 200
     run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(only_run(tmp_path / "resumed"))

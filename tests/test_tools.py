@@ -1,5 +1,6 @@
 """tools/: the maze dataset generator (determinism, episode structure, planner) and the curve/table report."""
 
+import os
 import shlex
 import subprocess
 import sys
@@ -92,7 +93,7 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     assert runs[0].argv[:5] == ["explore_baseline.py", "--env", "pointmaze-tiny-v0", "--seed", "1"]
     assert "--checkpoint-frequency" in runs[0].argv and runs[0].state() == "pending"
     templated = runner.tyro.cli(runner.Args, args=[*base, "--methods", "S=supe.py --skill-checkpoint skills/{task}/{seed}.pt"])
-    assert "skills/pointmaze-tiny-v0/2.pt" in runner.expand(templated)[1].argv
+    assert os.path.abspath("skills/pointmaze-tiny-v0/2.pt") in runner.expand(templated)[1].argv
     command = [sys.executable, str(REPO / "tools" / "benchmark.py"), *base, "--workers", "2"]
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -117,10 +118,33 @@ def test_runner_expands_skips_and_resumes(tmp_path):
     commands = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
     changed = subprocess.run([*command[:-2], f"--extra={TINY_EXPLORE} --learning-starts 50"], cwd=tmp_path,
                              capture_output=True, text=True)  # fmt: skip
-    assert changed.returncode == 1 and "2 run folders were started with other flags" in changed.stderr
+    assert changed.returncode == 2 and "2 run folders were started with other flags" in changed.stderr
     assert (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text() == commands
     same = subprocess.run([*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True)
     assert same.returncode == 0 and "2 runs, 2 done, 0 to run" in same.stdout
+
+
+def test_runner_reports_a_failure_and_starts_a_run_that_never_logged_again(tmp_path):
+    out = tmp_path / "sweep"
+    base = [sys.executable, str(REPO / "tools" / "benchmark.py"), "--out", str(out), "--tasks", "pointmaze-tiny-v0",
+            "--seeds", "1", "--checkpoint-frequency", "100", "--methods", "Online=explore_baseline.py"]  # fmt: skip
+    bad = subprocess.run([*base, f"--extra={TINY_EXPLORE} --gamma 2"], cwd=tmp_path, capture_output=True, text=True)
+    assert bad.returncode == 1 and "start Online pointmaze-tiny-v0 seed 1" in bad.stdout
+    assert "FAILED Online pointmaze-tiny-v0 seed 1 (exit 2" in bad.stdout and "--gamma 2.0 is outside" in bad.stdout
+    fixed = subprocess.run([*base, f"--extra={TINY_EXPLORE}"], cwd=tmp_path, capture_output=True, text=True)
+    assert fixed.returncode == 0 and "done  Online pointmaze-tiny-v0 seed 1" in fixed.stdout, fixed.stdout + fixed.stderr
+    folder = out / "Online" / "pointmaze-tiny-v0" / "seed1"
+    assert "--gamma" not in (folder / "command.txt").read_text() and (folder / "failed_start_log.txt").exists()
+
+
+def test_runner_makes_path_flags_absolute(tmp_path, monkeypatch):
+    runner = load_tool("benchmark")
+    monkeypatch.chdir(tmp_path)
+    args = runner.tyro.cli(runner.Args, args=["--methods", "S=supe.py --skill-checkpoint skills/{seed}.pt",
+                                              "--extra=--dataset-path=data/d.hdf5 --exp-name x"])  # fmt: skip
+    argv = runner.expand(args)[0].argv
+    assert str(tmp_path / "skills" / "1.pt") in argv and f"--dataset-path={tmp_path / 'data' / 'd.hdf5'}" in argv
+    assert argv[argv.index("--exp-name") + 1] == "x"
 
 
 def test_runner_submits_through_submitit(tmp_path):
@@ -424,3 +448,22 @@ def test_constant_push_reaches_a_goal_straight_ahead_and_not_one_behind():
     assert reached is not None and 1 < reached < task.max_episode_steps
     assert constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None  # into the wall behind
     assert constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None  # across the corridor
+
+
+def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    for name, script in (("a__try1__1", "supe.py"), ("b__try1__1", "explore_baseline.py")):
+        writer = SummaryWriter(str(tmp_path / "runs" / name))
+        writer.add_scalar("eval/success_rate", 0.5, 100)
+        writer.close()
+        (tmp_path / "runs" / name / "command.txt").write_text(f"python {script} --exp-name try1\n")
+    plot = [sys.executable, str(REPO / "tools" / "plot_runs.py"), "--out", str(tmp_path / "out" / "plot")]
+    mixed = subprocess.run([*plot, "--groups", f"SUPE={tmp_path}/runs/*try1*"], capture_output=True, text=True)
+    assert mixed.returncode == 2 and "matches runs of explore_baseline.py and supe.py" in mixed.stderr
+    for groups in (["SUPE"], [f"SUPE={tmp_path}/nothing*"]):
+        bad = subprocess.run([*plot, "--groups", *groups], capture_output=True, text=True)
+        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and "Traceback" not in bad.stderr
+    assert not (tmp_path / "out").exists()
+    one = subprocess.run([*plot, "--groups", f"SUPE={tmp_path}/runs/a*"], capture_output=True, text=True)
+    assert one.returncode == 0 and (tmp_path / "out" / "plot.png").exists(), one.stderr

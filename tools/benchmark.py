@@ -11,7 +11,10 @@ from their checkpoint, so the same command can be repeated until the sweep is co
 Each run lives in <out>/<method>/<task>/seed<k>/ with its exact command lines (command.txt: the first, then one per
 restart), its output (log.txt), the commit of the code that ran it (code.txt, one line per start: a sweep that spans
 sessions may span commits; tools/report.py lists them), its TensorBoard folder (runs/<run name>/) and, once it exited
-cleanly, a `done` marker; <out>/<method>/method.txt keeps the method's label for the report.
+cleanly, a `done` marker; <out>/<method>/method.txt keeps the method's label for the report. Each run starts in its own
+folder, so the runner makes the values of --dataset-path, --skill-checkpoint and --resume absolute; any other relative
+path in a flag resolves inside the run's folder. It prints a line when a run starts and when it ends; a failed run's
+last log lines follow. A run that failed before it logged anything (a bad flag) is started again with the new flags.
 """
 
 import glob
@@ -19,6 +22,7 @@ import os
 import shlex
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,11 +87,15 @@ class Run:
         folder and the checkpoint frequency, which cannot change results, aside)."""
         command = os.path.join(self.folder, "command.txt")
         lines = Path(command).read_text().splitlines() if os.path.exists(command) else []
-        if not lines:
+        if not lines or self.never_logged():
             return False
         _, script, *flags = shlex.split(lines[0])
         same_script = os.path.basename(script) == os.path.basename(self.argv[0])
         return not same_script or strip_checkpointing(flags) != strip_checkpointing(self.argv[1:])
+
+    def never_logged(self):
+        """It was started (so it has a command.txt) but failed before it opened its run folder: a bad flag."""
+        return not glob.glob(os.path.join(self.folder, "runs", "*")) and not os.path.exists(os.path.join(self.folder, "done"))
 
     def checkpoint(self):
         found = sorted(glob.glob(os.path.join(self.folder, "runs", "*", "checkpoint.pt")))
@@ -105,6 +113,21 @@ def strip_checkpointing(flags):
     return kept
 
 
+PATH_FLAGS = ("--dataset-path", "--skill-checkpoint", "--resume")
+
+
+def absolute_paths(flags):
+    """The values of the path flags made absolute (a run starts in its own folder, not where the sweep was started)."""
+    flags = list(flags)
+    for i, flag in enumerate(flags):
+        name, equals, value = flag.partition("=")
+        if equals and name in PATH_FLAGS:
+            flags[i] = f"{name}={os.path.abspath(value)}"
+        elif i > 0 and flags[i - 1] in PATH_FLAGS:
+            flags[i] = os.path.abspath(flag)
+    return flags
+
+
 def expand(args):
     """Every method x task x seed, seed-major: an interrupted sweep has every method of its first seeds."""
     runs = []
@@ -114,9 +137,10 @@ def expand(args):
                 label, command = method.split("=", 1)
                 script, *flags = shlex.split(command)
                 folder = os.path.join(args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}")
-                flags_of_run = [flag.format(task=task, seed=seed) for flag in flags]
-                argv = [script, "--env", task, "--seed", str(seed), *flags_of_run, *shlex.split(args.extra),
-                        "--checkpoint-frequency", str(args.checkpoint_frequency)]  # fmt: skip
+                flags_of_run = absolute_paths(flag.format(task=task, seed=seed) for flag in flags)
+                extra = absolute_paths(shlex.split(args.extra))
+                argv = [script, "--env", task, "--seed", str(seed), *flags_of_run, *extra]
+                argv += ["--checkpoint-frequency", str(args.checkpoint_frequency)]
                 runs.append(Run(label, task, seed, folder, argv))
     return runs
 
@@ -135,6 +159,10 @@ def code_version():
 def execute(run, threads_per_run=1):
     """Run (or resume) one run in its folder; write `done` when it exits cleanly. Returns the exit code."""
     os.makedirs(run.folder, exist_ok=True)
+    if run.never_logged():  # an earlier start failed before logging: this start is the run's first
+        for name in ("command.txt", "code.txt", "log.txt"):
+            if os.path.exists(os.path.join(run.folder, name)):
+                os.replace(os.path.join(run.folder, name), os.path.join(run.folder, f"failed_start_{name}"))
     argv = [sys.executable, str(REPO / run.argv[0]), *run.argv[1:]]
     checkpoint = run.checkpoint()
     if checkpoint:
@@ -145,10 +173,18 @@ def execute(run, threads_per_run=1):
         file.write(code_version() + "\n")
     Path(run.folder, "..", "..", "method.txt").write_text(run.method + "\n")  # the label, for the report's legend
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
+    print(f"start {run.method} {run.task} seed {run.seed}" + (" (resuming)" if checkpoint else ""), flush=True)
+    start = time.time()
     with open(os.path.join(run.folder, "log.txt"), "a") as log:
         code = subprocess.run(argv, cwd=run.folder, stdout=log, stderr=subprocess.STDOUT, env=environment).returncode
+    took = f"{(time.time() - start) / 60:.1f} min"
     if code == 0:
         Path(run.folder, "done").write_text("")
+        print(f"done  {run.method} {run.task} seed {run.seed} in {took}", flush=True)
+    else:
+        tail = Path(run.folder, "log.txt").read_text(errors="replace").splitlines()[-10:]
+        lines = "\n".join(f"    {line}" for line in tail)
+        print(f"FAILED {run.method} {run.task} seed {run.seed} (exit {code}, {took}): {run.folder}/log.txt ends\n{lines}")
     return code
 
 
@@ -164,8 +200,10 @@ if __name__ == "__main__":
     runs = expand(args)
     changed = [run.folder for run in runs if run.changed()]
     if changed:
-        raise SystemExit(f"error: {len(changed)} run folders were started with other flags (first: {changed[0]}/command.txt); "
-                         "delete them or pick another --out")  # fmt: skip
+        first = f"{changed[0]}/command.txt"
+        message = f"{len(changed)} run folders were started with other flags (first: {first})"
+        print(f"error: {message}; delete them or pick another --out", file=sys.stderr)
+        sys.exit(2)
     todo = [run for run in runs if run.state() != "done"]
     for run in runs:
         print(f"{run.state():9s} {run.folder}  {shlex.join(run.argv)}")

@@ -138,7 +138,7 @@ class AntController:
         if not os.path.isfile(path):
             fail(f"--expert {path} does not exist: train it with tools/train_ant_expert.py (its actor.pt)")
         try:
-            saved = torch.load(path, map_location="cpu", weights_only=False)
+            saved = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as error:
             fail(f"--expert {path} is not readable ({type(error).__name__})")
         if saved.get("kind") == "ant_expert_sac":  # a checkpoint of a training in progress

@@ -11,7 +11,10 @@ first goal env step).
 import csv
 import glob
 import os
+import shlex
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import List
 
 import numpy as np
@@ -22,7 +25,7 @@ import tyro
 class Args:
     groups: List[str] = field(default_factory=list)
     """label=glob pairs, one per method (each glob matches the run folders of one method, one per seed)"""
-    out: str = "docs/benchmarks/runs"
+    out: str = "runs/plots"
     """output path without extension"""
     tag: str = "eval/success_rate"
     """the scalar to plot"""
@@ -40,28 +43,57 @@ def read_scalars(run_dir):
     return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
 
 
+def fail(message):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def script_of(run_dir):
+    """The script that made a run, from the command.txt every run writes (None for runs made before it did)."""
+    command = os.path.join(run_dir, "command.txt")
+    if not os.path.exists(command):
+        return None
+    return os.path.basename(shlex.split(Path(command).read_text().splitlines()[0])[1])
+
+
+def read_groups(args):
+    """{label: {run folder: scalars}}, every group checked before anything is written."""
+    if not args.groups:
+        fail('--groups needs at least one "label=glob" pair')
+    groups = {}
+    for group in args.groups:
+        label, equals, pattern = group.partition("=")
+        if not equals or not label:
+            fail(f'--groups {group!r} is not "label=glob"')
+        runs = sorted(glob.glob(pattern))
+        if not runs:
+            fail(f"--groups {label}: no run folder matches {pattern!r}")
+        scripts = sorted({script_of(run) for run in runs} - {None})
+        if len(scripts) > 1:  # --exp-name can give two methods' runs alike names
+            fail(f"--groups {label}: {pattern!r} matches runs of {' and '.join(scripts)}; narrow the glob to one method")
+        groups[label] = {run: read_scalars(run) for run in runs}
+        missing = [run for run, scalars in groups[label].items() if args.tag not in scalars]
+        if missing:
+            fail(f"--groups {label}: {missing[0]} has logged no {args.tag} (is it a run folder?)")
+    return groups
+
+
 if __name__ == "__main__":
+    args = tyro.cli(Args)
+    groups = read_groups(args)
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    args = tyro.cli(Args)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     figure, axis = plt.subplots(figsize=(6, 4))
-    rows, table = (
-        [],
-        ["| method | run | final | best | first eval >= %.1f | first goal env step |" % args.threshold, "|-|-|-|-|-|-|"],
-    )
-    for index, group in enumerate(args.groups):
-        label, pattern = group.split("=", 1)
-        runs = sorted(glob.glob(pattern))
-        if not runs:
-            raise SystemExit(f"error: no run matches {pattern!r}")
+    header = f"| method | run | final | best | first eval >= {args.threshold:.1f} | first goal env step |"
+    rows, table = [], [header, "|-|-|-|-|-|-|"]
+    for index, (label, runs) in enumerate(groups.items()):
         color = f"C{index}"
         curves = []
-        for run in runs:
-            scalars = read_scalars(run)
+        for run, scalars in runs.items():
             steps, values = map(np.array, zip(*scalars[args.tag]))
             curves.append((steps, values))
             axis.plot(steps, values, color=color, alpha=0.25, linewidth=1)

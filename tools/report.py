@@ -57,7 +57,7 @@ class Args:
     summary: str | None = None
     """a summary.csv of this report: rebuild aggregate.md, performance_profile.png and probability_of_improvement.md
     from it alone, without the runs (--sweep is then not read)"""
-    out: str = "docs/results/sweep"
+    out: str = "runs/report"
     """the output folder"""
     bootstrap: int = 2000
     """bootstrap resamples of every confidence interval"""

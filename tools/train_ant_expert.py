@@ -41,7 +41,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 CHECKPOINT_KIND = "ant_expert_sac"
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3  # 3: tensors and plain values only, read with weights_only=True
 
 
 @dataclass
@@ -383,7 +383,8 @@ def save_checkpoint(path, args, step, agent, buffer, env, episode):
             "agent": agent.state_dict(),
             "optimizer": agent.optimizer.state_dict(),
             "buffer": {
-                name: getattr(buffer, name)[: buffer.size] for name in ("obs", "next_obs", "actions", "rewards", "masks")
+                name: torch.from_numpy(getattr(buffer, name)[: buffer.size].copy())  # the filled part only
+                for name in ("obs", "next_obs", "actions", "rewards", "masks")
             },
             "rng": {
                 "torch": torch.get_rng_state(),
@@ -401,7 +402,7 @@ def load_checkpoint(path, args):
     if not path.exists():
         fail(f"--resume: no checkpoint at {path} (start without --resume)")
     try:
-        state = torch.load(path, weights_only=False)
+        state = torch.load(path, weights_only=True)
     except Exception as error:
         fail(f"--resume: {path} is not a readable checkpoint ({type(error).__name__})")
     if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
@@ -417,7 +418,7 @@ def load_checkpoint(path, args):
 def load_trained_agent(path, args):
     """The agent's weights of another training's checkpoint, refused unless its networks have this run's shapes."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
         fail(f"--init-from {path} is not a readable checkpoint ({type(error).__name__})")
     if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
