@@ -259,7 +259,7 @@ class Dataset(NamedTuple):
     episode_ends: np.ndarray  # the last transition of an episode (next_observations[i] != observations[i + 1])
 
 
-def _minari_dataset(dataset_id, dataset_path):
+def _minari_dataset(dataset_id, dataset_path, maze_task=None):
     import minari
 
     if dataset_path is not None:
@@ -277,6 +277,8 @@ def _minari_dataset(dataset_id, dataset_path):
         f"download it on a machine with internet (`pip install 'minari[hf]'` then `minari download {dataset_id}`), "
         f"copy it under {root} (or set MINARI_DATASETS_PATH), or pass --dataset-path"
     )
+    if maze_task:  # maze data can also be made on this machine
+        how_to += f"; or make maze data here: python tools/make_maze_dataset.py --env {maze_task}"
     try:
         return minari.load_dataset(dataset_id)
     except FileNotFoundError:
@@ -395,7 +397,10 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
         dataset_id = dataset_id or task.dataset_id
         if dataset_id is None and dataset_path is None:
             fail(f"--env {task.name} has no default dataset; pass --dataset-id or --dataset-path")
-        data, source = _flatten_minari(task.domain, _minari_dataset(dataset_id, dataset_path)), dataset_path or dataset_id
+        data, source = (
+            _flatten_minari(task.domain, _minari_dataset(dataset_id, dataset_path, task.name if task.maze_map else None)),
+            dataset_path or dataset_id,
+        )
     data = Dataset(
         **{
             key: np.asarray(data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool)
