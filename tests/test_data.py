@@ -1,12 +1,14 @@
-"""The task and dataset layer (the shared blocks `tasks` and `load-dataset`), with the pitfalls listed in
+"""The task module (tasks.py): the task table, the envs and the datasets, with the pitfalls listed in
 docs/explore_baseline.md."""
 
+import subprocess
+import sys
 import time
 
 import h5py
 import numpy as np
 import pytest
-from conftest import run_script
+from conftest import REPO, run_script
 from gymnasium_robotics.envs.maze import maps
 
 import tasks  # noqa: E402  (the repository is on sys.path via conftest)
@@ -202,3 +204,15 @@ def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
         )
         assert result.returncode == 2 and "Traceback" not in result.stderr
         assert f"cannot read dataset file {path}" in result.stderr
+
+
+def test_every_task_builds_and_the_task_module_needs_no_torch():
+    for name, task in tasks.TASKS.items():
+        env = tasks.make_env(task)
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == env.observation_space.shape and obs.dtype == np.float32, name
+        obs = env.step(np.zeros(env.action_space.shape, np.float32))[0]
+        assert obs.shape == env.observation_space.shape and np.isfinite(obs).all(), name
+        env.close()
+    code = "import sys, tasks; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0  # usable alone, without torch
