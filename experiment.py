@@ -176,14 +176,12 @@ def what_was_saved(run_dir, checkpoint_frequency):
     kept = f"; {skills} is kept (pass it as --skill-checkpoint)" if os.path.exists(skills) else ""
     path = newest_checkpoint.get("path") or f"{run_dir}/checkpoint.pt"
     if not os.path.exists(path):
-        return f"no checkpoint was saved (--checkpoint-frequency {checkpoint_frequency}){kept}"
-    argv, skip = [], False
-    for flag in sys.argv:  # the original command, without an earlier --resume
-        if skip or flag.startswith("--resume="):
-            skip = False
-            continue
-        skip = flag == "--resume"
-        argv += [] if skip else [flag]
+        if checkpoint_frequency == 0:
+            return f"no checkpoint: checkpointing is off (--checkpoint-frequency 0){kept}"
+        return f"no checkpoint yet: the first comes after {checkpoint_frequency} steps (--checkpoint-frequency){kept}"
+    argv = [flag for flag in sys.argv if not flag.startswith("--resume=")]  # the original command, no earlier --resume
+    if "--resume" in argv:
+        del argv[argv.index("--resume") : argv.index("--resume") + 2]
     where = newest_checkpoint.get("step", "saved before this start")
     return f"{path} ({where}){kept}; resume with: python {shlex.join([*argv, '--resume', path])}"
 
