@@ -94,11 +94,9 @@ def load_checkpoint(path, script, args):
         fail(f"--resume {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        fail(
-            f"cannot read checkpoint {path} safely ({type(error).__name__}): it is not a checkpoint of this version of "
-            "the scripts, and anything that holds code is refused"
-        )
+    except Exception as error:  # a damaged file, an older format, or one that would run code when unpickled
+        reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
+        fail(f"cannot read checkpoint {path} with the safe loader, which refuses anything that holds code: {reason}")
     if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
         skills = isinstance(checkpoint, dict) and "skills" in checkpoint
         fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
@@ -113,8 +111,8 @@ def load_checkpoint(path, script, args):
     saved = checkpoint["args"]
     differ = [field for field, value in vars(args).items() if field not in RESUME_MAY_DIFFER and saved.get(field) != value]
     if differ:
-        changes = ", ".join(f"{field}={saved.get(field)!r}, this run has {field}={getattr(args, field)!r}" for field in differ)
-        fail(f"checkpoint {path} was made with {changes}; resume with the original run's flags")
+        changes = "; ".join(f"{field} {saved.get(field)!r} (this run: {getattr(args, field)!r})" for field in differ)
+        fail(f"checkpoint {path} was made with other flags: {changes}; resume with the original run's flags")
     return checkpoint
 
 
@@ -144,18 +142,21 @@ def open_run(args, run_name, resuming, purge_step, device):
             save_code=True,
             resume="allow",
         )
-    writer = SummaryWriter(run_dir, purge_step=purge_step)
+    try:
+        writer = SummaryWriter(run_dir, purge_step=purge_step)
+    except OSError as error:
+        fail(f"cannot write the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
     with open(f"{run_dir}/command.txt", "a") as file:  # the script and its flags, a line per start (tools read it)
         file.write(shlex.join(["python", *sys.argv]) + "\n")
     settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}}
     table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     print(f"device: {device}, run: {run_dir}")
-    explain_interruptions(run_dir, args.checkpoint_frequency)
+    explain_interruptions(run_dir, args.checkpoint_frequency, args.resume)
     return writer
 
 
-def explain_interruptions(run_dir, checkpoint_frequency):
+def explain_interruptions(run_dir, checkpoint_frequency, resumed_from=None):
     """Ctrl-C or SIGTERM (a scheduler's stop) end the run with one line, instead of a traceback from wherever it was."""
 
     def stop(signum, frame):
@@ -164,17 +165,21 @@ def explain_interruptions(run_dir, checkpoint_frequency):
     def hook(kind, error, trace):
         if not issubclass(kind, KeyboardInterrupt):
             return default_hook(kind, error, trace)
-        print(f"interrupted: {what_was_saved(run_dir, checkpoint_frequency)}", file=sys.stderr)
+        print(f"interrupted: {what_was_saved(run_dir, checkpoint_frequency, resumed_from)}", file=sys.stderr)
+        wandb = sys.modules.get("wandb")
+        if wandb is not None and wandb.run is not None:  # wandb's own hook is replaced: mark the run as stopped
+            wandb.run.finish(exit_code=130)
 
     default_hook, sys.excepthook = sys.excepthook, hook
     signal.signal(signal.SIGTERM, stop)
 
 
-def what_was_saved(run_dir, checkpoint_frequency):
+def what_was_saved(run_dir, checkpoint_frequency, resumed_from=None):
     """The newest checkpoint and the command that resumes from it, or that there is none; and the skills, if saved."""
     skills = f"{run_dir}/skills.pt"
     kept = f"; {skills} is kept (pass it as --skill-checkpoint)" if os.path.exists(skills) else ""
     path = newest_checkpoint.get("path") or f"{run_dir}/checkpoint.pt"
+    path = path if os.path.exists(path) or not resumed_from else resumed_from
     if not os.path.exists(path):
         if checkpoint_frequency == 0:
             return f"no checkpoint: checkpointing is off (--checkpoint-frequency 0){kept}"
@@ -268,15 +273,20 @@ class Progress:
             self.last_line = (now, step)
             if self.learning_since is None:
                 eta = f"warm-up, learning from step {args.learning_starts}"
+            elif now - self.learning_since[0] < 1.0:
+                eta = "ETA pending (learning just started)"
             else:
-                speed = (step - self.learning_since[1]) / max(now - self.learning_since[0], 1e-9)
+                speed = (step - self.learning_since[1]) / (now - self.learning_since[0])
                 eta = f"ETA {max(args.total_timesteps - step, 0) / speed / 3600:.2f} h"
             sps = (step - last_step) / (now - last_time)
             line = f"step {step}/{args.total_timesteps}  SPS {sps:.1f}  {eta}  last eval success {last_eval_success:.2f}"
             print(f"{line}  first goal {first_goal_step}", flush=True)
 
     def done(self, step, last_eval_success, first_goal_step, skill_horizon=1):
-        past = step - self.args.total_timesteps
-        why = f" ({past} past --total-timesteps: the last skill's {skill_horizon} steps run whole)" if past > 0 else ""
+        past, why = step - self.args.total_timesteps, ""
+        if 0 < past < skill_horizon:
+            why = f" ({past} past --total-timesteps: the last skill's {skill_horizon} steps run whole)"
+        elif past > 0:
+            why = f" (resumed from a checkpoint past --total-timesteps {self.args.total_timesteps})"
         final = f"final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}"
         print(f"done at env step {step}{why}: {final}")

@@ -56,8 +56,8 @@ class Args:
     eval_episodes: int = 10
     """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) and every N pretraining
-    steps; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
+    steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
@@ -450,7 +450,7 @@ def interleave(offline, online, num_minibatches):
 # [shared:offline-labels] end
 
 
-# PLUMBING: the replay buffer, evaluation, checkpoints (shared by the scripts)
+# PLUMBING: the replay buffer (shared by the scripts)
 
 
 # [shared:replay-buffer] begin

@@ -61,8 +61,8 @@ class Args:
     eval_episodes: int = 10
     """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) and every N pretraining
-    steps; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
+    steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
@@ -703,7 +703,7 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
             step_time = (time.time() - step_start) / (offline_step % args.hilp_log_frequency or args.hilp_log_frequency)
             for name, value in losses.items():
                 if not np.isfinite(value.item()):
-                    tasks.fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
+                    experiment.fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
                 writer.add_scalar(f"offline/{name}", value.item(), offline_step)
             writer.add_scalar("offline/step_time", step_time, offline_step)
             eta = (args.offline_steps - offline_step) * step_time / 3600
@@ -755,7 +755,7 @@ def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536)
     )
 
 
-# PLUMBING: the replay buffer, evaluation, checkpoints (shared by the scripts)
+# PLUMBING: the replay buffer (shared by the scripts)
 
 
 # [shared:replay-buffer] begin
@@ -814,7 +814,7 @@ if __name__ == "__main__":
     experiment.check_flags(args, FLAG_RANGES)
     task = tasks.resolve_task(args)
     if task.max_episode_steps % args.skill_horizon:
-        tasks.fail(
+        experiment.fail(
             f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
         )
 

@@ -59,8 +59,8 @@ class Args:
     eval_episodes: int = 10
     """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start) and every N pretraining
-    steps; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
+    steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
@@ -634,7 +634,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
     runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
     if len(starts) == 0:
-        tasks.fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
+        experiment.fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
     first_step = 1
     if resume:
@@ -657,7 +657,7 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
         if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
             step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
             if not np.isfinite(loss.item()):
-                tasks.fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
+                experiment.fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
             writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
             writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
             writer.add_scalar("offline/step_time", step_time, offline_step)
@@ -724,7 +724,7 @@ def kl_actor_loss_fn(prior, coef):
     return actor_loss
 
 
-# PLUMBING: the replay buffer, evaluation, checkpoints (shared by the scripts)
+# PLUMBING: the replay buffer (shared by the scripts)
 
 
 # [shared:replay-buffer] begin
@@ -783,7 +783,7 @@ if __name__ == "__main__":
     experiment.check_flags(args, FLAG_RANGES)
     task = tasks.resolve_task(args)
     if task.max_episode_steps % args.skill_horizon:
-        tasks.fail(
+        experiment.fail(
             f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
         )
 

@@ -109,8 +109,11 @@ if __name__ == "__main__":
     for name in FUNCTIONS + SETUP:
         if name in namespace:
             namespace[name] = timers.wrap(name, namespace[name])
-    make_env = namespace["make_env"]
-    namespace["make_env"] = lambda *a, **k: timed_env(make_env(*a, **k), timers)
+    tasks, experiment = namespace["tasks"], namespace["experiment"]  # the setup the scripts call through the modules
+    tasks.load_dataset = timers.wrap("load_dataset", tasks.load_dataset)
+    experiment.evaluate = timers.wrap("evaluate", experiment.evaluate)
+    make_env = tasks.make_env
+    tasks.make_env = lambda *a, **k: timed_env(make_env(*a, **k), timers)
     for cls, methods in METHODS.items():
         if (
             cls == "Actor" and args.compile != "no"

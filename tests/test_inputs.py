@@ -115,7 +115,7 @@ def test_a_checkpoint_is_resumed_only_by_the_script_that_wrote_it(tmp_path, caps
     assert "has format 1" in refusal(capsys, lambda: experiment.load_checkpoint(path, "supe.py", supe.Args()))[1]
     experiment.save_checkpoint(path, {**state, "args": vars(supe.Args(seed=7, gamma=0.9))})
     err = refusal(capsys, lambda: experiment.load_checkpoint(path, "supe.py", supe.Args()))[1]
-    assert "seed=7, this run has seed=1" in err and "gamma=0.9, this run has gamma=0.99" in err  # every field at once
+    assert "seed 7 (this run: 1); gamma 0.9 (this run: 0.99)" in err  # every field at once
     # a copy of the run's folder elsewhere must not write into the folder of the same name here
     (tmp_path / "elsewhere" / "runs" / "run-a").mkdir(parents=True)
     copy = str(tmp_path / "elsewhere" / "runs" / "run-a" / "checkpoint.pt")
@@ -136,7 +136,7 @@ def test_a_checkpoint_that_would_run_code_is_refused_unread(tmp_path, capsys, mo
     path = tmp_path / "checkpoint.pt"
     torch.save({"script": "supe.py", "format": experiment.CHECKPOINT_FORMAT, "run_name": "x", "payload": RunsCode()}, path)
     code, err = refusal(capsys, lambda: experiment.load_checkpoint(str(path), "supe.py", SCRIPTS["supe"].Args()))
-    assert code == 2 and "cannot read checkpoint" in err and "refused" in err
+    assert code == 2 and "cannot read checkpoint" in err and "refuses anything that holds code" in err
     vae = SCRIPTS["supe"].SkillVAE(4, 2, 8, 8, 4)
     assert "is not a skills.pt" in refusal(capsys, lambda: experiment.load_skills(str(path), vae, "trajectory-VAE", {}))[1]
     assert not (tmp_path / "ran-code").exists()

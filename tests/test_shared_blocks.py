@@ -9,6 +9,7 @@ refused, naming which scripts hold which version. `--sizes` prints each script's
 
 import difflib
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -92,24 +93,31 @@ def replace_block(path, block, body):
     path.write_text(re.sub(pattern, lambda m: m[1] + body + m[2], text, count=1, flags=re.M | re.S))
 
 
+def committed_blocks(folder, name):
+    """The blocks of a script as last committed, or None outside a git checkout."""
+    shown = subprocess.run(["git", "-C", str(folder), "show", f"HEAD:{name}"], capture_output=True, text=True)
+    return {match["name"]: match["body"] for match in BLOCK.finditer(shown.stdout)} if shown.returncode == 0 else None
+
+
 def write(source, folder=REPO, required=REQUIRED):
-    """Copy the blocks of `source` (the script that was edited) to the other scripts that hold them. A block whose
-    other copies are not all one version (a second edit somewhere) is refused for every script, and reported."""
+    """Copy the blocks of `source` (the script that was edited) to the other scripts that hold them. A copy is replaced
+    only where it is still the committed version: a copy edited too is refused for every script, and reported."""
+    committed = committed_blocks(folder, source)
+    if committed is None:
+        print(f"refused: {folder} is not a git checkout, so an edit cannot be told from an old copy", file=sys.stderr)
+        return False
     copied, refused = [], []
     for block, owners in required.items():
         if source not in owners:
             continue
-        edited = blocks(Path(folder) / source)[block]
-        others = {name: blocks(Path(folder) / name)[block] for name in owners if name != source}
+        edited, base = blocks(Path(folder) / source)[block], committed.get(block)
+        others = {name: blocks(Path(folder) / name).get(block) for name in owners if name != source}
         stale = [name for name, body in others.items() if body != edited]
         if not stale:
             continue
-        if len({others[name] for name in stale}) > 1 or len(stale) < len(others):  # another copy was edited too
-            versions = {}
-            for name, body in {source: edited, **others}.items():
-                versions.setdefault(body, []).append(name)
-            listing = "; ".join(", ".join(names) for names in versions.values())
-            refused.append(f"[shared:{block}] has {len(versions)} versions ({listing}): merge them by hand")
+        second = [name for name in stale if others[name] != base]  # neither the edit nor the committed version
+        if second:
+            refused.append(f"[shared:{block}] of {', '.join(second)} was edited too (or is missing): merge by hand")
             continue
         for name in stale:
             replace_block(Path(folder) / name, block, edited)
@@ -124,16 +132,23 @@ def test_write_copies_an_edit_and_refuses_to_overwrite_a_second_one(tmp_path, ca
     body = "def f():\n    return 1\n"
     for name in ("a.py", "b.py", "c.py"):
         (tmp_path / name).write_text(f"# [shared:demo] begin\n{body}# [shared:demo] end\n")
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "blocks"], check=True)
     required = {"demo": ["a.py", "b.py", "c.py"]}
     replace_block(tmp_path / "b.py", "demo", body.replace("1", "2"))  # the edit
     assert write("b.py", tmp_path, required)
     assert all("return 2" in (tmp_path / name).read_text() for name in ("a.py", "c.py"))
     assert "[shared:demo] b.py -> a.py, c.py" in capsys.readouterr().out
-    replace_block(tmp_path / "a.py", "demo", body.replace("1", "3"))  # two edits: a.py and c.py
+    subprocess.run([*git, "commit", "-qam", "the edit"], check=True)
+    replace_block(tmp_path / "a.py", "demo", body.replace("1", "3"))  # two edits, a.py's and c.py's
     replace_block(tmp_path / "c.py", "demo", body.replace("1", "4"))
     assert not write("a.py", tmp_path, required)
     assert "return 4" in (tmp_path / "c.py").read_text() and "return 2" in (tmp_path / "b.py").read_text()
-    assert "3 versions (a.py; b.py; c.py)" in capsys.readouterr().err
+    assert "[shared:demo] of c.py was edited too" in capsys.readouterr().err
+    replace_block(tmp_path / "b.py", "demo", body.replace("1", "5"))  # two owners, both edited: the other edit is kept
+    assert not write("a.py", tmp_path, {"demo": ["a.py", "b.py"]}) and "return 5" in (tmp_path / "b.py").read_text()
 
 
 def sizes():

@@ -197,6 +197,14 @@ if __name__ == "__main__":
         if value < low:
             print(f"error: {flag} {value} must be >= {low}", file=sys.stderr)
             sys.exit(2)
+    for method in args.methods:  # label=script [flags]: checked before anything runs
+        label, equals, command = method.partition("=")
+        if not equals or not label or not shlex.split(command):
+            print(f'error: --methods {method!r} is not "label=script [flags]"', file=sys.stderr)
+            sys.exit(2)
+        if not (REPO / shlex.split(command)[0]).is_file():
+            print(f"error: --methods {label}: no script {shlex.split(command)[0]} in {REPO}", file=sys.stderr)
+            sys.exit(2)
     runs = expand(args)
     changed = [run.folder for run in runs if run.changed()]
     if changed:
