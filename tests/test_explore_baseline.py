@@ -133,7 +133,7 @@ def test_mismatched_checkpoint_is_refused(datasets, tmp_path):
     checkpoint = only_run(tmp_path) / "checkpoint.pt"
     result = run_script("explore_baseline.py", *args, "--hidden-dim", 64, "--resume", checkpoint, cwd=tmp_path, check=False)
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert "hidden_dim=32" in result.stderr and "hidden_dim=64" in result.stderr
+    assert "hidden_dim 32 (this run: 64)" in result.stderr
 
 
 def test_nonfinite_loss_stops_with_a_checkpoint(datasets, tmp_path):
