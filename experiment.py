@@ -36,7 +36,13 @@ RESUME_MAY_DIFFER = {
     "matmul_precision",
     "cuda",
 }
-LIBRARIES = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")  # recorded in every run
+LIBRARIES = (
+    "torch",
+    "gymnasium",
+    "gymnasium-robotics",
+    "mujoco",
+    "minari",
+)  # recorded in every run
 newest_checkpoint = {}  # the path and step of the newest checkpoint this process wrote, for the interruption line
 
 
@@ -53,14 +59,22 @@ def check_flags(args, ranges):
             fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
     if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
         fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
-    offline_ratio = getattr(args, "offline_ratio", 0.0)  # a minibatch's split must give each source it names a row
+    offline_ratio = getattr(
+        args, "offline_ratio", 0.0
+    )  # a minibatch's split must give each source it names a row
     offline_rows = round(args.batch_size * offline_ratio)
-    if (offline_ratio > 0 and offline_rows == 0) or (offline_ratio < 1 and offline_rows == args.batch_size):
-        fail(f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row")
+    if (offline_ratio > 0 and offline_rows == 0) or (
+        offline_ratio < 1 and offline_rows == args.batch_size
+    ):
+        fail(
+            f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row"
+        )
     if args.dataset_id is not None and args.dataset_path is not None:
         fail("--dataset-id and --dataset-path both name the offline data: pass one")
     if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
-        fail(f"--exp-name {args.exp_name!r} must be a plain name: it becomes part of the run folder's name")
+        fail(
+            f"--exp-name {args.exp_name!r} must be a plain name: it becomes part of the run folder's name"
+        )
     for flag, module in (("--track", "wandb"), ("--capture-video", "moviepy")):
         if getattr(args, flag[2:].replace("-", "_")) and importlib.util.find_spec(module) is None:
             fail(f"{flag} needs {module}: pip install {module}")
@@ -70,12 +84,20 @@ def numpy_rng_state():
     """NumPy's global generator state as plain values and a tensor (what the safe loader accepts)."""
     name, keys, position, has_gauss, cached_gaussian = np.random.get_state()
     keys = torch.from_numpy(keys.astype(np.int64))
-    return dict(name=name, keys=keys, position=int(position), has_gauss=has_gauss, cached_gaussian=cached_gaussian)
+    return dict(
+        name=name,
+        keys=keys,
+        position=int(position),
+        has_gauss=has_gauss,
+        cached_gaussian=cached_gaussian,
+    )
 
 
 def set_numpy_rng_state(state):
     keys = state["keys"].numpy().astype(np.uint32)
-    np.random.set_state((state["name"], keys, state["position"], state["has_gauss"], state["cached_gaussian"]))
+    np.random.set_state(
+        (state["name"], keys, state["position"], state["has_gauss"], state["cached_gaussian"])
+    )
 
 
 def save_checkpoint(path, state):
@@ -84,7 +106,10 @@ def save_checkpoint(path, state):
     os.replace(path + ".tmp", path)
     offline = state.get("phase") == "offline"
     newest_checkpoint.update(
-        path=path, step=f"offline step {state['offline_step']}" if offline else f"env step {state['global_step']}"
+        path=path,
+        step=f"offline step {state['offline_step']}"
+        if offline
+        else f"env step {state['global_step']}",
     )
 
 
@@ -94,25 +119,50 @@ def load_checkpoint(path, script, args):
         fail(f"--resume {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # a damaged file, an older format, or one that would run code when unpickled
-        reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
-        fail(f"cannot read checkpoint {path} with the safe loader, which refuses anything that holds code: {reason}")
+    except (
+        Exception
+    ) as error:  # a damaged file, an older format, or one that would run code when unpickled
+        reason = (
+            str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
+        )
+        fail(
+            f"cannot read checkpoint {path} with the safe loader, which refuses anything that holds code: {reason}"
+        )
     if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
         skills = isinstance(checkpoint, dict) and "skills" in checkpoint
-        fail(f"{path} is not a run checkpoint" + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills))
+        fail(
+            f"{path} is not a run checkpoint"
+            + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills)
+        )
     if checkpoint.get("script") != script:
         writer = checkpoint.get("script", "an older version of these scripts")
-        fail(f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it")
+        fail(
+            f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it"
+        )
     if checkpoint.get("format") != CHECKPOINT_FORMAT:
-        fail(f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}")
+        fail(
+            f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}"
+        )
     run_dir = f"runs/{checkpoint['run_name']}"
-    if os.path.exists(run_dir) and not os.path.samefile(os.path.dirname(os.path.abspath(path)), run_dir):
-        fail(f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt")
+    if os.path.exists(run_dir) and not os.path.samefile(
+        os.path.dirname(os.path.abspath(path)), run_dir
+    ):
+        fail(
+            f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt"
+        )
     saved = checkpoint["args"]
-    differ = [field for field, value in vars(args).items() if field not in RESUME_MAY_DIFFER and saved.get(field) != value]
+    differ = [
+        field
+        for field, value in vars(args).items()
+        if field not in RESUME_MAY_DIFFER and saved.get(field) != value
+    ]
     if differ:
-        changes = "; ".join(f"{field} {saved.get(field)!r} (this run: {getattr(args, field)!r})" for field in differ)
-        fail(f"checkpoint {path} was made with other flags: {changes}; resume with the original run's flags")
+        changes = "; ".join(
+            f"{field} {saved.get(field)!r} (this run: {getattr(args, field)!r})" for field in differ
+        )
+        fail(
+            f"checkpoint {path} was made with other flags: {changes}; resume with the original run's flags"
+        )
     return checkpoint
 
 
@@ -127,9 +177,15 @@ def open_run(args, run_name, resuming, purge_step, device):
             os.makedirs("runs", exist_ok=True)
             os.mkdir(run_dir)
         except OSError as error:
-            if os.path.isdir(run_dir):  # another run's, or one started in the same second with this name and seed
-                fail(f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt")
-            fail(f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
+            if os.path.isdir(
+                run_dir
+            ):  # another run's, or one started in the same second with this name and seed
+                fail(
+                    f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt"
+                )
+            fail(
+                f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory"
+            )
     if args.track:
         import wandb
 
@@ -145,10 +201,17 @@ def open_run(args, run_name, resuming, purge_step, device):
     try:
         writer = SummaryWriter(run_dir, purge_step=purge_step)
     except OSError as error:
-        fail(f"cannot write the run folder {run_dir}: {error.strerror}; start the run from a writable directory")
-    with open(f"{run_dir}/command.txt", "a") as file:  # the script and its flags, a line per start (tools read it)
+        fail(
+            f"cannot write the run folder {run_dir}: {error.strerror}; start the run from a writable directory"
+        )
+    with open(
+        f"{run_dir}/command.txt", "a"
+    ) as file:  # the script and its flags, a line per start (tools read it)
         file.write(shlex.join(["python", *sys.argv]) + "\n")
-    settings = {**vars(args), **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}}
+    settings = {
+        **vars(args),
+        **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES},
+    }
     table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     print(f"device: {device}, run: {run_dir}")
@@ -165,9 +228,14 @@ def explain_interruptions(run_dir, checkpoint_frequency, resumed_from=None):
     def hook(kind, error, trace):
         if not issubclass(kind, KeyboardInterrupt):
             return default_hook(kind, error, trace)
-        print(f"interrupted: {what_was_saved(run_dir, checkpoint_frequency, resumed_from)}", file=sys.stderr)
+        print(
+            f"interrupted: {what_was_saved(run_dir, checkpoint_frequency, resumed_from)}",
+            file=sys.stderr,
+        )
         wandb = sys.modules.get("wandb")
-        if wandb is not None and wandb.run is not None:  # wandb's own hook is replaced: mark the run as stopped
+        if (
+            wandb is not None and wandb.run is not None
+        ):  # wandb's own hook is replaced: mark the run as stopped
             wandb.run.finish(exit_code=130)
 
     default_hook, sys.excepthook = sys.excepthook, hook
@@ -184,7 +252,9 @@ def what_was_saved(run_dir, checkpoint_frequency, resumed_from=None):
         if checkpoint_frequency == 0:
             return f"no checkpoint: checkpointing is off (--checkpoint-frequency 0){kept}"
         return f"no checkpoint yet: the first comes after {checkpoint_frequency} steps (--checkpoint-frequency){kept}"
-    argv = [flag for flag in sys.argv if not flag.startswith("--resume=")]  # the original command, no earlier --resume
+    argv = [
+        flag for flag in sys.argv if not flag.startswith("--resume=")
+    ]  # the original command, no earlier --resume
     if "--resume" in argv:
         del argv[argv.index("--resume") : argv.index("--resume") + 2]
     where = newest_checkpoint.get("step", "saved before this start")
@@ -192,7 +262,10 @@ def what_was_saved(run_dir, checkpoint_frequency, resumed_from=None):
 
 
 def save_skills(path, kind, settings, args, skills):
-    torch.save({"kind": kind, "settings": settings, "args": vars(args), "skills": skills.state_dict()}, path)
+    torch.save(
+        {"kind": kind, "settings": settings, "args": vars(args), "skills": skills.state_dict()},
+        path,
+    )
     print(f"skills saved to {path} (reuse them with --skill-checkpoint {path})")
 
 
@@ -203,19 +276,31 @@ def load_skills(path, skills, kind, expected):
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
-        fail(f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead")
+        fail(
+            f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead"
+        )
     if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
         run = isinstance(saved, dict) and "run_name" in saved
         fail(
             f"{path} is not a skills.pt: "
-            + ("it is a run's checkpoint.pt, which goes to --resume" if run else "it holds no skills")
+            + (
+                "it is a run's checkpoint.pt, which goes to --resume"
+                if run
+                else "it holds no skills"
+            )
         )
     if saved.get("kind") != kind:
-        fail(f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {kind} ones")
+        fail(
+            f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {kind} ones"
+        )
     for field, value in expected.items():
         if saved["settings"].get(field) != value:
-            if field == "skill_maze":  # the layout itself is a long tuple: name the maze the run asks for
-                fail(f"skill checkpoint {path} was made for another maze or ant (--ant) than this run's")
+            if (
+                field == "skill_maze"
+            ):  # the layout itself is a long tuple: name the maze the run asks for
+                fail(
+                    f"skill checkpoint {path} was made for another maze or ant (--ant) than this run's"
+                )
             made = f"{field}={saved['settings'].get(field)!r}"
             fail(f"skill checkpoint {path} was made for {made}; this run needs {field}={value!r}")
     skills.load_state_dict(saved["skills"])
@@ -267,7 +352,9 @@ class Progress:
                     save_checkpoint(path, checkpoint_state(step))
                     fail(f"losses/{name} is {value} at env step {step}; state saved to {path}")
                 writer.add_scalar(f"losses/{name}", value, step)
-            writer.add_scalar("charts/SPS", (step - self.start_step) / (time.time() - self.start_time), step)
+            writer.add_scalar(
+                "charts/SPS", (step - self.start_step) / (time.time() - self.start_time), step
+            )
         if step // 1000 > step_before // 1000 or step >= args.total_timesteps:
             now, (last_time, last_step) = time.time(), self.last_line
             self.last_line = (now, step)
@@ -288,5 +375,7 @@ class Progress:
             why = f" ({past} past --total-timesteps: the last skill's {skill_horizon} steps run whole)"
         elif past > 0:
             why = f" (resumed from a checkpoint past --total-timesteps {self.args.total_timesteps})"
-        final = f"final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}"
+        final = (
+            f"final eval success {last_eval_success:.2f}, first goal at env step {first_goal_step}"
+        )
         print(f"done at env step {step}{why}: {final}")

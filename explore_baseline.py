@@ -155,7 +155,9 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+            flax_init_(
+                layer.weight.T, layer.bias
+            )  # torch stores [out, in]; the transpose is a view
     return nn.Sequential(*layers)
 
 
@@ -169,10 +171,16 @@ class EnsembleLinear(nn.Module):
         flax_init_(self.weight)
 
     def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        weight, bias = (
+            (self.weight, self.bias)
+            if members is None
+            else (self.weight[members], self.bias[members])
+        )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return torch.bmm(x, weight) + bias  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return (
+            torch.bmm(x, weight) + bias
+        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
 
 
 class EnsembleMLP(nn.Module):
@@ -183,12 +191,16 @@ class EnsembleMLP(nn.Module):
     def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
         super().__init__()
         dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.hidden = nn.ModuleList(
+            EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:])
+        )
         self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
 
@@ -220,7 +232,9 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(
+            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
+        )  # 3 ReLU layers, the head is replaced below
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -299,7 +313,9 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        (
+            reward_loss + mask_loss
+        ).backward()  # the two members share no weights: this equals two separate Adam updates
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -329,7 +345,17 @@ class RLPDAgent(nn.Module):
         }
 
 
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+def critic_loss_fn(
+    critic,
+    critic_target,
+    batch,
+    next_actions,
+    next_log_probs,
+    target_members,
+    alpha,
+    gamma,
+    backup_entropy,
+):
     with torch.no_grad():
         # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
         next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
@@ -349,10 +375,17 @@ def actor_loss_fn(actor, critic, obs, alpha):
 def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
     """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
     then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    actor, critic, critic_target, log_alpha = (
+        agent.actor,
+        agent.critic,
+        agent.critic_target,
+        agent.log_alpha,
+    )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+    with (
+        torch.no_grad()
+    ):  # the actor does not change during the critic steps: sample every next action at once
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -375,7 +408,9 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(False)  # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(
+        False
+    )  # the actor's loss moves the actor only: no critic weight gradients are computed
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -400,7 +435,9 @@ def compile_loss_fns(setting, update_calls):
     compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print("the losses are compiled at the first update (about a minute the first time; --compile no runs eager)")
+    print(
+        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
+    )
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
@@ -439,9 +476,13 @@ def interleave(offline, online, num_minibatches):
         return online
     return Batch(
         *(
-            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
-                -1, *a.shape[1:]
-            )
+            torch.cat(
+                [
+                    a.reshape(num_minibatches, -1, *a.shape[1:]),
+                    b.reshape(num_minibatches, -1, *b.shape[1:]),
+                ],
+                1,
+            ).reshape(-1, *a.shape[1:])
             for a, b in zip(offline, online)
         )
     )
@@ -458,7 +499,9 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: torch.Tensor  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: (
+        torch.Tensor
+    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
     next_observations: torch.Tensor
 
 
@@ -467,8 +510,13 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim)
-        self.storage = {key: torch.zeros((capacity, dim), dtype=torch.float32, device=device) for key, dim in shapes.items()}
+        shapes = dict(
+            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
+        )
+        self.storage = {
+            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
+            for key, dim in shapes.items()
+        }
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -479,26 +527,37 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = torch.as_tensor(
+                value, dtype=torch.float32
+            ).reshape(count, -1)
         self.size += count
 
     def sample(self, count):
-        index = torch.randint(0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device)
+        index = torch.randint(
+            0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device
+        )
         return Batch(
             *(
-                self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
+                self.storage[key][index].squeeze(-1)
+                if key in ("rewards", "masks")
+                else self.storage[key][index]
                 for key in Batch._fields
             )
         )
 
     def state_dict(self):
         filled = min(self.size, self.capacity)
-        return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
+        return {
+            "size": self.size,
+            **{key: value[:filled].clone() for key, value in self.storage.items()},
+        }
 
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state["size"]  # the number ever added: where the next write of a full ring buffer goes
+        self.size = state[
+            "size"
+        ]  # the number ever added: where the next write of a full ring buffer goes
 
 
 # [shared:replay-buffer] end
@@ -523,13 +582,23 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -action_dim / 2
-    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args) if args.resume else None
-    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    checkpoint = (
+        experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
+        if args.resume
+        else None
+    )
+    run_name = (
+        checkpoint["run_name"]
+        if checkpoint
+        else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    )
 
     # ALGO LOGIC: offline data, labelled optimistically at every sampled batch (read before any run folder exists)
     offline_buffer, dataset_min_reward = None, 0.0
     if args.offline_ratio > 0:
-        dataset, data_task = tasks.load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        dataset, data_task = tasks.load_dataset(
+            task, env, args.dataset_id, args.dataset_path, args.ant
+        )
         if data_task != task:  # the data was recorded on the D4RL ant
             task, env = data_task, tasks.make_env(data_task)
         rewards = tasks.training_reward(task, dataset.rewards)
@@ -543,10 +612,14 @@ if __name__ == "__main__":
         )
         dataset_min_reward = float(rewards.min())  # the pessimistic `min` label: -1 in the mazes
         del dataset
-    online_buffer = ReplayBuffer(obs_dim, action_dim, args.buffer_size or args.total_timesteps, device)
+    online_buffer = ReplayBuffer(
+        obs_dim, action_dim, args.buffer_size or args.total_timesteps, device
+    )
 
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
+    purge_step = (
+        start_step + 1 if start_step else None
+    )  # what was logged at the checkpoint's step came before it
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -556,7 +629,9 @@ if __name__ == "__main__":
     )
     writer = experiment.open_run(args, run_name, args.resume is not None, purge_step, device)
 
-    agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
+    agent = RLPDAgent(obs_dim, action_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(
+        device
+    )
     rnd = RND(obs_dim, action_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, action_dim, args.hidden_dim).to(device)
     optimizers = {
@@ -564,19 +639,32 @@ if __name__ == "__main__":
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
-    loss_fns = compile_loss_fns(args.compile, update_calls=args.total_timesteps - args.learning_starts)
-    offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    loss_fns = compile_loss_fns(
+        args.compile, update_calls=args.total_timesteps - args.learning_starts
+    )
+    offline_per_minibatch = (
+        round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    )
     online_per_minibatch = args.batch_size - offline_per_minibatch
     # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = offline_buffer is not None and args.offline_relabel_type != "gt" and online_per_minibatch > 0
+    train_reward_model = (
+        offline_buffer is not None
+        and args.offline_relabel_type != "gt"
+        and online_per_minibatch > 0
+    )
     free_cells = (
-        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+        if task.maze_map
+        else []
     )
     visited_cells = set()
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = None, {}  # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = (
+        None,
+        {},
+    )  # the newest online minibatch (the reward model trains on it) and the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -587,7 +675,10 @@ if __name__ == "__main__":
         torch.set_rng_state(checkpoint["torch_rng"])
         experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
-        last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
+        last_eval_success, visited_cells = (
+            checkpoint["last_eval_success"],
+            set(checkpoint["visited_cells"]),
+        )
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
@@ -614,24 +705,36 @@ if __name__ == "__main__":
         return agent.actor.deterministic(torch.as_tensor(obs, device=device)[None])[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the number of env steps taken, as for every script)
-    needs_reset, global_step, progress = True, start_step, experiment.Progress(writer, args, run_name, start_step)
+    needs_reset, global_step, progress = (
+        True,
+        start_step,
+        experiment.Progress(writer, args, run_name, start_step),
+    )
     # the checkpoint's step had its evaluation before the checkpoint was written
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
-        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+        if args.checkpoint_frequency
+        else None
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
             # [shared:evaluation] begin
             returns, lengths, successes = experiment.evaluate(
-                task, eval_env, policy, args.eval_episodes, tasks.episode_seed(args.seed, 1, global_step)
+                task,
+                eval_env,
+                policy,
+                args.eval_episodes,
+                tasks.episode_seed(args.seed, 1, global_step),
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
             writer.add_scalar("eval/episodic_length", lengths.mean(), global_step)
             writer.add_scalar("eval/success_rate", last_eval_success, global_step)
             if free_cells:
-                writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
+                writer.add_scalar(
+                    "charts/coverage", len(visited_cells) / len(free_cells), global_step
+                )
             while next_eval <= global_step:
                 next_eval += args.eval_frequency
             # [shared:evaluation] end
@@ -639,8 +742,12 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
-                experiment.save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+            if (
+                next_checkpoint is not None and global_step >= next_checkpoint
+            ):  # at an episode start, so resuming is exact
+                experiment.save_checkpoint(
+                    f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
+                )
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
             obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
@@ -657,7 +764,9 @@ if __name__ == "__main__":
             visited_cells.add(tuple(int(v[0]) for v in tasks.maze_cell_of(task, obs[:2])))
         next_obs, reward, terminated, truncated, info = env.step(action)
         # TRY NOT TO MODIFY: bootstrap through timeouts, not through terminal states
-        online_buffer.add(obs, action, tasks.training_reward(task, reward), 1.0 - float(terminated), next_obs)
+        online_buffer.add(
+            obs, action, tasks.training_reward(task, reward), 1.0 - float(terminated), next_obs
+        )
         newest = (obs_tensor, torch.as_tensor(action, dtype=torch.float32, device=device)[None])
         global_step += 1
         # [shared:episode-end] begin
@@ -668,7 +777,9 @@ if __name__ == "__main__":
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
             writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
-            writer.add_scalar("charts/episodic_success", float(tasks.episode_success(task, info)), global_step)
+            writer.add_scalar(
+                "charts/episodic_success", float(tasks.episode_success(task, info)), global_step
+            )
             needs_reset = True
         # [shared:episode-end] end
 
@@ -676,7 +787,9 @@ if __name__ == "__main__":
         if step_before >= args.learning_starts:
             online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
             offline = None
-            if offline_buffer is not None:  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
+            if (
+                offline_buffer is not None
+            ):  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
                 offline = label_offline_batch(
                     offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                     args.offline_relabel_type,
@@ -686,7 +799,9 @@ if __name__ == "__main__":
                     args.rnd_offline,
                 )
             online_rewards = (
-                online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+                online.rewards + rnd.bonus(online.observations, online.actions)
+                if args.rnd_online
+                else online.rewards
             )
             batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
             losses = rlpd_update(agent, optimizers, batch, args, loss_fns)
@@ -704,7 +819,9 @@ if __name__ == "__main__":
             # [shared:rnd-step] end
 
         # TRY NOT TO MODIFY: losses and SPS every 100 env steps, a console line every 1,000
-        progress.log(step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step)
+        progress.log(
+            step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step
+        )
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

@@ -198,7 +198,9 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+            flax_init_(
+                layer.weight.T, layer.bias
+            )  # torch stores [out, in]; the transpose is a view
     return nn.Sequential(*layers)
 
 
@@ -212,10 +214,16 @@ class EnsembleLinear(nn.Module):
         flax_init_(self.weight)
 
     def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        weight, bias = (
+            (self.weight, self.bias)
+            if members is None
+            else (self.weight[members], self.bias[members])
+        )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return torch.bmm(x, weight) + bias  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return (
+            torch.bmm(x, weight) + bias
+        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
 
 
 class EnsembleMLP(nn.Module):
@@ -226,12 +234,16 @@ class EnsembleMLP(nn.Module):
     def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
         super().__init__()
         dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.hidden = nn.ModuleList(
+            EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:])
+        )
         self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
 
@@ -263,7 +275,9 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(
+            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
+        )  # 3 ReLU layers, the head is replaced below
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -342,7 +356,9 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        (
+            reward_loss + mask_loss
+        ).backward()  # the two members share no weights: this equals two separate Adam updates
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -372,7 +388,17 @@ class RLPDAgent(nn.Module):
         }
 
 
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+def critic_loss_fn(
+    critic,
+    critic_target,
+    batch,
+    next_actions,
+    next_log_probs,
+    target_members,
+    alpha,
+    gamma,
+    backup_entropy,
+):
     with torch.no_grad():
         # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
         next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
@@ -392,10 +418,17 @@ def actor_loss_fn(actor, critic, obs, alpha):
 def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
     """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
     then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    actor, critic, critic_target, log_alpha = (
+        agent.actor,
+        agent.critic,
+        agent.critic_target,
+        agent.log_alpha,
+    )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+    with (
+        torch.no_grad()
+    ):  # the actor does not change during the critic steps: sample every next action at once
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -418,7 +451,9 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(False)  # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(
+        False
+    )  # the actor's loss moves the actor only: no critic weight gradients are computed
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -443,7 +478,9 @@ def compile_loss_fns(setting, update_calls):
     compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print("the losses are compiled at the first update (about a minute the first time; --compile no runs eager)")
+    print(
+        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
+    )
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
@@ -482,9 +519,13 @@ def interleave(offline, online, num_minibatches):
         return online
     return Batch(
         *(
-            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
-                -1, *a.shape[1:]
-            )
+            torch.cat(
+                [
+                    a.reshape(num_minibatches, -1, *a.shape[1:]),
+                    b.reshape(num_minibatches, -1, *b.shape[1:]),
+                ],
+                1,
+            ).reshape(-1, *a.shape[1:])
             for a, b in zip(offline, online)
         )
     )
@@ -497,8 +538,14 @@ def interleave(offline, online, num_minibatches):
 def segment_starts(episode_ends, horizon):
     """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
     ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+    crossings = (
+        np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
+        if horizon > 1
+        else np.zeros(len(ends))
+    )
+    return np.flatnonzero(
+        crossings[: len(ends) - horizon + 1] == 0
+    )  # no episode end among t..t+H-2
 
 
 @torch.no_grad()
@@ -525,7 +572,9 @@ def segment_returns(dataset, starts, horizon, gamma):
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[
+        :, -1
+    ]
 
 
 # [shared:segment-returns] end
@@ -539,7 +588,11 @@ class LayerNormMLP(nn.Module):
         super().__init__()
         layers, dim = [], in_dim
         for _ in range(num_layers):
-            layers += [nn.Linear(dim, hidden_dim), nn.GELU(approximate="tanh"), nn.LayerNorm(hidden_dim, eps=1e-6)]
+            layers += [
+                nn.Linear(dim, hidden_dim),
+                nn.GELU(approximate="tanh"),
+                nn.LayerNorm(hidden_dim, eps=1e-6),
+            ]
             dim = hidden_dim
         layers.append(nn.Linear(dim, out_dim))
         for layer in layers:
@@ -559,8 +612,13 @@ class HILP(nn.Module):
         super().__init__()
         self.phi = nn.ModuleList(LayerNormMLP(obs_dim, hidden_dim, skill_dim) for _ in range(2))
         self.skill_value = LayerNormMLP(obs_dim + skill_dim, hidden_dim, 1)
-        self.skill_critics = nn.ModuleList(LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2))
-        self.phi_target, self.skill_critics_target = copy.deepcopy(self.phi), copy.deepcopy(self.skill_critics)
+        self.skill_critics = nn.ModuleList(
+            LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2)
+        )
+        self.phi_target, self.skill_critics_target = (
+            copy.deepcopy(self.phi),
+            copy.deepcopy(self.skill_critics),
+        )
         self.phi_target.requires_grad_(False)
         self.skill_critics_target.requires_grad_(False)
         self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
@@ -572,18 +630,24 @@ class HILP(nn.Module):
     @staticmethod
     def values(phis, obs, goals):
         """V_i(s, g) = -||phi_i(s) - phi_i(g)||, one row per phi."""
-        return torch.stack([-(phi(obs) - phi(goals)).pow(2).sum(-1).clamp(min=1e-6).sqrt() for phi in phis])
+        return torch.stack(
+            [-(phi(obs) - phi(goals)).pow(2).sum(-1).clamp(min=1e-6).sqrt() for phi in phis]
+        )
 
     def represent(self, obs):
         return self.phi[0](obs)
 
     def actor(self, obs, skill):
-        return self.actor_mean(self.actor_trunk(torch.cat([obs, skill], -1))), self.actor_log_std.clamp(-5.0, 2.0)
+        return self.actor_mean(
+            self.actor_trunk(torch.cat([obs, skill], -1))
+        ), self.actor_log_std.clamp(-5.0, 2.0)
 
     def act(self, obs, skill, generator=None):
         """A low-level action: a sample of the skill actor clipped to [-1, 1] (also at evaluation, as the reference)."""
         mean, log_std = self.actor(obs, skill)
-        return (mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)).clamp(-1.0, 1.0)
+        return (
+            mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)
+        ).clamp(-1.0, 1.0)
 
 
 # ALGO LOGIC: algorithm functions
@@ -617,27 +681,46 @@ def random_skills(count, skill_dim, device):
 def hilp_losses(hilp, batch, goals, success, skills, args):
     """The four HILP losses (hilp.py): goal-conditioned value (phi), skill value, skill critics, AWR skill actor."""
     obs, actions, next_obs = batch.observations, batch.actions, batch.next_observations
-    rewards, masks = success - 1.0, 1.0 - success  # -1 per step, 0 at the goal, which ends the goal's episode
+    rewards, masks = (
+        success - 1.0,
+        1.0 - success,
+    )  # -1 per step, 0 at the goal, which ends the goal's episode
     with torch.no_grad():
         next_v = hilp.values(hilp.phi_target, next_obs, goals)
-        advantage = rewards + args.hilp_gamma * masks * next_v.min(0).values - hilp.values(hilp.phi_target, obs, goals).mean(0)
+        advantage = (
+            rewards
+            + args.hilp_gamma * masks * next_v.min(0).values
+            - hilp.values(hilp.phi_target, obs, goals).mean(0)
+        )
         targets = rewards + args.hilp_gamma * masks * next_v  # one TD target per phi
-    value_loss = expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile).mean(1).sum()
+    value_loss = (
+        expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile)
+        .mean(1)
+        .sum()
+    )
 
     with torch.no_grad():  # the skill reward: progress of phi along the skill direction
         skill_reward = ((hilp.represent(next_obs) - hilp.represent(obs)) * skills).sum(-1)
         target_q = (
-            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target]).min(0).values.squeeze(-1)
+            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target])
+            .min(0)
+            .values.squeeze(-1)
         )
-        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
+        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(
+            -1
+        )  # no done mask
     skill_v = hilp.skill_value(obs, skills).squeeze(-1)
-    skill_value_loss = expectile_loss(target_q - skill_v, target_q - skill_v, args.skill_expectile).mean()
+    skill_value_loss = expectile_loss(
+        target_q - skill_v, target_q - skill_v, args.skill_expectile
+    ).mean()
     q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
     skill_critic_loss = (q - critic_target).pow(2).mean(1).sum()
 
     weights = torch.exp(args.awr_temperature * (target_q - skill_v.detach())).clamp(max=100.0)
     mean, log_std = hilp.actor(obs, skills)
-    log_prob = (-0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+    log_prob = (
+        -0.5 * ((actions - mean) / log_std.exp()).pow(2) - log_std - 0.5 * np.log(2 * np.pi)
+    ).sum(-1)
     actor_loss = -(weights * log_prob).mean()
     losses = {
         "hilp_value_loss": value_loss,
@@ -653,7 +736,12 @@ SKILL_KIND = "HILP"  # the skills.pt kind this script writes and reads
 
 def hilp_settings(args, task, obs_dim, action_dim):
     """What shapes the HILP skills; a skills.pt made with other values is refused."""
-    shapes = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, hilp_hidden_dim=args.hilp_hidden_dim)
+    shapes = dict(
+        obs_dim=obs_dim,
+        action_dim=action_dim,
+        skill_dim=args.skill_dim,
+        hilp_hidden_dim=args.hilp_hidden_dim,
+    )
     return dict(skill_maze=tasks.skill_maze(task), **shapes)
 
 
@@ -667,8 +755,12 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
         optimizer.load_state_dict(resume["skills_optimizer"])
         first_step = resume["offline_step"] + 1
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
-    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
-    buffer = ReplayBuffer(dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device)
+    writer = SummaryWriter(
+        f"runs/{run_name}/pretraining", purge_step=first_step if resume else None
+    )
+    buffer = ReplayBuffer(
+        dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device
+    )
     actions = np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)  # as the reference's D4RLDataset
     buffer.extend(
         observations=dataset.observations,
@@ -681,29 +773,47 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     all_observations = buffer.storage["observations"]
     fixed_skills = None
     if args.hilp_fixed_skills:  # drawn once, before the first step (and kept in the checkpoint)
-        fixed_skills = resume["fixed_skills"] if resume else random_skills(args.hilp_batch_size, args.skill_dim, device)
+        fixed_skills = (
+            resume["fixed_skills"]
+            if resume
+            else random_skills(args.hilp_batch_size, args.skill_dim, device)
+        )
     if resume:  # last, so nothing above draws from the restored stream
         torch.set_rng_state(resume["torch_rng"])
     targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
     step_start = time.time()
     for offline_step in range(first_step, args.offline_steps + 1):
         index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
-        goal_index, success = sample_goals(index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size)
+        goal_index, success = sample_goals(
+            index, last_index, args.p_trajgoal, args.hilp_gamma, buffer.size
+        )
         batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
         # the correct HILP resamples the skills every batch; the fork SUPE used reused one batch (hilp_fixed_skills)
-        skills = fixed_skills if fixed_skills is not None else random_skills(args.hilp_batch_size, args.skill_dim, device)
-        loss, losses = hilp_losses(hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args)
+        skills = (
+            fixed_skills
+            if fixed_skills is not None
+            else random_skills(args.hilp_batch_size, args.skill_dim, device)
+        )
+        loss, losses = hilp_losses(
+            hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args
+        )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         with torch.no_grad():  # HILP updates its targets from the pre-step parameters
             for target, online in targets:
-                torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), args.hilp_tau)
+                torch._foreach_lerp_(
+                    list(target.parameters()), list(online.parameters()), args.hilp_tau
+                )
         optimizer.step()
         if offline_step % args.hilp_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (offline_step % args.hilp_log_frequency or args.hilp_log_frequency)
+            step_time = (time.time() - step_start) / (
+                offline_step % args.hilp_log_frequency or args.hilp_log_frequency
+            )
             for name, value in losses.items():
                 if not np.isfinite(value.item()):
-                    experiment.fail(f"offline/{name} is {value.item()} at offline step {offline_step}")
+                    experiment.fail(
+                        f"offline/{name} is {value.item()} at offline step {offline_step}"
+                    )
                 writer.add_scalar(f"offline/{name}", value.item(), offline_step)
             writer.add_scalar("offline/step_time", step_time, offline_step)
             eta = (args.offline_steps - offline_step) * step_time / 3600
@@ -714,7 +824,11 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
             )
             step_start = time.time()
         if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
-            state = {"skills": hilp.state_dict(), "skills_optimizer": optimizer.state_dict(), "fixed_skills": fixed_skills}
+            state = {
+                "skills": hilp.state_dict(),
+                "skills_optimizer": optimizer.state_dict(),
+                "fixed_skills": fixed_skills,
+            }
             state["torch_rng"] = torch.get_rng_state()
             experiment.save_checkpoint(
                 f"runs/{run_name}/checkpoint.pt",
@@ -744,7 +858,9 @@ def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536)
         start = starts[begin : begin + chunk]
         obs = torch.as_tensor(dataset.observations[start], device=device)
         later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
-        labels.append(torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy())
+        labels.append(
+            torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy()
+        )
     rewards, masks = segment_returns(dataset, starts, horizon, gamma)
     return dict(
         observations=dataset.observations[starts],
@@ -763,7 +879,9 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: torch.Tensor  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: (
+        torch.Tensor
+    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
     next_observations: torch.Tensor
 
 
@@ -772,8 +890,13 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim)
-        self.storage = {key: torch.zeros((capacity, dim), dtype=torch.float32, device=device) for key, dim in shapes.items()}
+        shapes = dict(
+            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
+        )
+        self.storage = {
+            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
+            for key, dim in shapes.items()
+        }
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -784,26 +907,37 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = torch.as_tensor(
+                value, dtype=torch.float32
+            ).reshape(count, -1)
         self.size += count
 
     def sample(self, count):
-        index = torch.randint(0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device)
+        index = torch.randint(
+            0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device
+        )
         return Batch(
             *(
-                self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
+                self.storage[key][index].squeeze(-1)
+                if key in ("rewards", "masks")
+                else self.storage[key][index]
                 for key in Batch._fields
             )
         )
 
     def state_dict(self):
         filled = min(self.size, self.capacity)
-        return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
+        return {
+            "size": self.size,
+            **{key: value[:filled].clone() for key, value in self.storage.items()},
+        }
 
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state["size"]  # the number ever added: where the next write of a full ring buffer goes
+        self.size = state[
+            "size"
+        ]  # the number ever added: where the next write of a full ring buffer goes
 
 
 # [shared:replay-buffer] end
@@ -832,8 +966,16 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -args.skill_dim / 2
-    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args) if args.resume else None
-    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    checkpoint = (
+        experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
+        if args.resume
+        else None
+    )
+    run_name = (
+        checkpoint["run_name"]
+        if checkpoint
+        else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    )
 
     # ALGO LOGIC: offline phase, the HILP skills
     hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
@@ -845,18 +987,26 @@ if __name__ == "__main__":
         hilp.load_state_dict(checkpoint["hilp"])
     dataset, starts = None, None
     if args.offline_ratio > 0 or pretrain:
-        dataset, data_task = tasks.load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        dataset, data_task = tasks.load_dataset(
+            task, env, args.dataset_id, args.dataset_path, args.ant
+        )
         if data_task != task:  # the data was recorded on the D4RL ant
             task, env = data_task, tasks.make_env(data_task)
-        dataset = dataset._replace(rewards=tasks.training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
+        dataset = dataset._replace(
+            rewards=tasks.training_reward(task, dataset.rewards)
+        )  # mazes: {0, 1} -> {-1, 0}
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
-    expected = hilp_settings(args, task, obs_dim, action_dim)  # the skills must match the maze and ant of the data
+    expected = hilp_settings(
+        args, task, obs_dim, action_dim
+    )  # the skills must match the maze and ant of the data
     if args.skill_checkpoint and not checkpoint:
         experiment.load_skills(args.skill_checkpoint, hilp, SKILL_KIND, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
+    purge_step = (
+        start_step + 1 if start_step else None
+    )  # what was logged at the checkpoint's step came before it
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -873,16 +1023,24 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
     offline_buffer, dataset_min_reward = None, 0.0
-    if args.offline_ratio > 0 and args.total_timesteps > 0:  # a pretraining-only run needs no high-level data
+    if (
+        args.offline_ratio > 0 and args.total_timesteps > 0
+    ):  # a pretraining-only run needs no high-level data
         segments = relabel_segments(dataset, starts, hilp, args.skill_horizon, args.gamma, device)
         offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
         offline_buffer.extend(**segments)
-        dataset_min_reward = float(segments["rewards"].min())  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        dataset_min_reward = float(
+            segments["rewards"].min()
+        )  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
     del dataset
-    online_buffer = ReplayBuffer(obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device)
+    online_buffer = ReplayBuffer(
+        obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
+    )
 
     # ALGO LOGIC: the online high-level agent over tanh-squashed skills
-    agent = RLPDAgent(obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
+    agent = RLPDAgent(
+        obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature
+    ).to(device)
     rnd = RND(obs_dim, args.skill_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, args.skill_dim, args.hidden_dim).to(device)
     optimizers = {
@@ -890,21 +1048,34 @@ if __name__ == "__main__":
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
-    update_calls = (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
+    update_calls = (
+        (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
+    )
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
-    offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    offline_per_minibatch = (
+        round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    )
     online_per_minibatch = args.batch_size - offline_per_minibatch
     # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = offline_buffer is not None and args.offline_relabel_type != "gt" and online_per_minibatch > 0
+    train_reward_model = (
+        offline_buffer is not None
+        and args.offline_relabel_type != "gt"
+        and online_per_minibatch > 0
+    )
     free_cells = (
-        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+        if task.maze_map
+        else []
     )
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = None, {}  # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = (
+        None,
+        {},
+    )  # the newest online minibatch (the reward model trains on it) and the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -915,7 +1086,10 @@ if __name__ == "__main__":
         torch.set_rng_state(checkpoint["torch_rng"])
         experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
-        last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
+        last_eval_success, visited_cells = (
+            checkpoint["last_eval_success"],
+            set(checkpoint["visited_cells"]),
+        )
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
@@ -941,33 +1115,51 @@ if __name__ == "__main__":
 
     eval_generator, eval_skill = torch.Generator(device=device), None
 
-    def policy(obs, step_in_episode):  # deterministic high level every H steps, sampled skill actor (as the reference)
+    def policy(
+        obs, step_in_episode
+    ):  # deterministic high level every H steps, sampled skill actor (as the reference)
         global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
-            eval_skill = unit_skill(torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound)))
+            eval_skill = unit_skill(
+                torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound))
+            )
         return hilp.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
-    needs_reset, global_step, progress = True, start_step, experiment.Progress(writer, args, run_name, start_step)
+    needs_reset, global_step, progress = (
+        True,
+        start_step,
+        experiment.Progress(writer, args, run_name, start_step),
+    )
     # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
-        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+        if args.checkpoint_frequency
+        else None
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))  # the decoder's evaluation samples
+            eval_generator.manual_seed(
+                tasks.episode_seed(args.seed, 2, global_step)
+            )  # the decoder's evaluation samples
             # [shared:evaluation] begin
             returns, lengths, successes = experiment.evaluate(
-                task, eval_env, policy, args.eval_episodes, tasks.episode_seed(args.seed, 1, global_step)
+                task,
+                eval_env,
+                policy,
+                args.eval_episodes,
+                tasks.episode_seed(args.seed, 1, global_step),
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
             writer.add_scalar("eval/episodic_length", lengths.mean(), global_step)
             writer.add_scalar("eval/success_rate", last_eval_success, global_step)
             if free_cells:
-                writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
+                writer.add_scalar(
+                    "charts/coverage", len(visited_cells) / len(free_cells), global_step
+                )
             while next_eval <= global_step:
                 next_eval += args.eval_frequency
             # [shared:evaluation] end
@@ -975,8 +1167,12 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
-                experiment.save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+            if (
+                next_checkpoint is not None and global_step >= next_checkpoint
+            ):  # at an episode start, so resuming is exact
+                experiment.save_checkpoint(
+                    f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
+                )
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
             obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
@@ -986,7 +1182,9 @@ if __name__ == "__main__":
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         with torch.no_grad():
             if global_step < args.learning_starts:  # warm-up: uniformly random high-level actions
-                action = (torch.rand(1, args.skill_dim, device=device) * 2 - 1).clamp(-tanh_bound, tanh_bound)
+                action = (torch.rand(1, args.skill_dim, device=device) * 2 - 1).clamp(
+                    -tanh_bound, tanh_bound
+                )
             else:
                 action = agent.actor.sample(obs_tensor)[0].clamp(-tanh_bound, tanh_bound)
         # the meta-step: the unit skill arctanh(a) / ||arctanh(a)|| held for H steps of the skill actor
@@ -1007,7 +1205,9 @@ if __name__ == "__main__":
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
             writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
-            writer.add_scalar("charts/episodic_success", float(tasks.episode_success(task, info)), global_step)
+            writer.add_scalar(
+                "charts/episodic_success", float(tasks.episode_success(task, info)), global_step
+            )
             needs_reset = True
         # [shared:episode-end] end
 
@@ -1016,7 +1216,9 @@ if __name__ == "__main__":
             for _ in range(args.updates_per_step):
                 online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
                 offline = None
-                if offline_buffer is not None:  # SUPE: the prior data used a second time, labelled optimistically
+                if (
+                    offline_buffer is not None
+                ):  # SUPE: the prior data used a second time, labelled optimistically
                     offline = label_offline_batch(
                         offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                         args.offline_relabel_type,
@@ -1026,7 +1228,9 @@ if __name__ == "__main__":
                         args.rnd_offline,
                     )
                 online_rewards = (
-                    online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+                    online.rewards + rnd.bonus(online.observations, online.actions)
+                    if args.rnd_online
+                    else online.rewards
                 )
                 batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
                 losses = rlpd_update(agent, optimizers, batch, args, (critic_loss, actor_loss))
@@ -1034,7 +1238,9 @@ if __name__ == "__main__":
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
-        if step_before >= args.rnd_learning_starts:  # RND trains on the single newest high-level transition
+        if (
+            step_before >= args.rnd_learning_starts
+        ):  # RND trains on the single newest high-level transition
             # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
@@ -1044,7 +1250,9 @@ if __name__ == "__main__":
             # [shared:rnd-step] end
 
         # TRY NOT TO MODIFY: losses and SPS every 100 env steps, a console line every 1,000
-        progress.log(step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step)
+        progress.log(
+            step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step
+        )
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

@@ -184,7 +184,9 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(layer.weight.T, layer.bias)  # torch stores [out, in]; the transpose is a view
+            flax_init_(
+                layer.weight.T, layer.bias
+            )  # torch stores [out, in]; the transpose is a view
     return nn.Sequential(*layers)
 
 
@@ -198,10 +200,16 @@ class EnsembleLinear(nn.Module):
         flax_init_(self.weight)
 
     def forward(self, x, members=None):
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
+        weight, bias = (
+            (self.weight, self.bias)
+            if members is None
+            else (self.weight[members], self.bias[members])
+        )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return torch.bmm(x, weight) + bias  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return (
+            torch.bmm(x, weight) + bias
+        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
 
 
 class EnsembleMLP(nn.Module):
@@ -212,12 +220,16 @@ class EnsembleMLP(nn.Module):
     def __init__(self, num_members, in_dim, hidden_dim, num_layers, out_dim, layer_norm):
         super().__init__()
         dims = [in_dim] + [hidden_dim] * num_layers
-        self.hidden = nn.ModuleList(EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.hidden = nn.ModuleList(
+            EnsembleLinear(num_members, a, b) for a, b in zip(dims[:-1], dims[1:])
+        )
         self.norm_scales = nn.ParameterList(
-            nn.Parameter(torch.ones(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.ones(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.norm_biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(num_members, 1, hidden_dim)) for _ in range(num_layers * layer_norm)
+            nn.Parameter(torch.zeros(num_members, 1, hidden_dim))
+            for _ in range(num_layers * layer_norm)
         )
         self.out = EnsembleLinear(num_members, hidden_dim, out_dim)
 
@@ -249,7 +261,9 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])  # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(
+            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
+        )  # 3 ReLU layers, the head is replaced below
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -328,7 +342,9 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (reward_loss + mask_loss).backward()  # the two members share no weights: this equals two separate Adam updates
+        (
+            reward_loss + mask_loss
+        ).backward()  # the two members share no weights: this equals two separate Adam updates
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -358,7 +374,17 @@ class RLPDAgent(nn.Module):
         }
 
 
-def critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, target_members, alpha, gamma, backup_entropy):
+def critic_loss_fn(
+    critic,
+    critic_target,
+    batch,
+    next_actions,
+    next_log_probs,
+    target_members,
+    alpha,
+    gamma,
+    backup_entropy,
+):
     with torch.no_grad():
         # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
         next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
@@ -378,10 +404,17 @@ def actor_loss_fn(actor, critic, obs, alpha):
 def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
     """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
     then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = agent.actor, agent.critic, agent.critic_target, agent.log_alpha
+    actor, critic, critic_target, log_alpha = (
+        agent.actor,
+        agent.critic,
+        agent.critic_target,
+        agent.log_alpha,
+    )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with torch.no_grad():  # the actor does not change during the critic steps: sample every next action at once
+    with (
+        torch.no_grad()
+    ):  # the actor does not change during the critic steps: sample every next action at once
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -404,7 +437,9 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(False)  # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(
+        False
+    )  # the actor's loss moves the actor only: no critic weight gradients are computed
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -429,7 +464,9 @@ def compile_loss_fns(setting, update_calls):
     compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print("the losses are compiled at the first update (about a minute the first time; --compile no runs eager)")
+    print(
+        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
+    )
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
@@ -468,9 +505,13 @@ def interleave(offline, online, num_minibatches):
         return online
     return Batch(
         *(
-            torch.cat([a.reshape(num_minibatches, -1, *a.shape[1:]), b.reshape(num_minibatches, -1, *b.shape[1:])], 1).reshape(
-                -1, *a.shape[1:]
-            )
+            torch.cat(
+                [
+                    a.reshape(num_minibatches, -1, *a.shape[1:]),
+                    b.reshape(num_minibatches, -1, *b.shape[1:]),
+                ],
+                1,
+            ).reshape(-1, *a.shape[1:])
             for a, b in zip(offline, online)
         )
     )
@@ -483,8 +524,14 @@ def interleave(offline, online, num_minibatches):
 def segment_starts(episode_ends, horizon):
     """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
     ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid") if horizon > 1 else np.zeros(len(ends))
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)  # no episode end among t..t+H-2
+    crossings = (
+        np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
+        if horizon > 1
+        else np.zeros(len(ends))
+    )
+    return np.flatnonzero(
+        crossings[: len(ends) - horizon + 1] == 0
+    )  # no episode end among t..t+H-2
 
 
 @torch.no_grad()
@@ -511,7 +558,9 @@ def segment_returns(dataset, starts, horizon, gamma):
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[:, -1]
+    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[
+        :, -1
+    ]
 
 
 # [shared:segment-returns] end
@@ -520,7 +569,9 @@ def segment_returns(dataset, starts, horizon, gamma):
 # [shared:skill-vae] begin
 def lecun_normal_(weight):
     """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
-    std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
+    std = (
+        1.0 / weight.shape[1]
+    ) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
     nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
 
 
@@ -531,7 +582,10 @@ class GaussianMLP(nn.Module):
         super().__init__()
         self.trunk = nn.Sequential(*mlp(in_dim, hidden_dim, 2, 1)[:-1])
         self.mean, self.log_std = nn.Linear(hidden_dim, out_dim), nn.Linear(hidden_dim, out_dim)
-        for head in (self.mean, self.log_std):  # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
+        for head in (
+            self.mean,
+            self.log_std,
+        ):  # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
             flax_init_(head.weight.T, head.bias)
             head.weight.data.mul_(0.1)
 
@@ -541,7 +595,9 @@ class GaussianMLP(nn.Module):
 
     def sample(self, x, generator=None):
         mean, log_std = self(x)
-        return mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)
+        return mean + log_std.exp() * torch.randn(
+            mean.shape, device=mean.device, generator=generator
+        )
 
 
 def _no_reset_and_update_gradient(grad):
@@ -555,10 +611,17 @@ class SkillEncoder(nn.Module):
     def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
         super().__init__()
         self.obs_mlp = nn.Sequential(*mlp(obs_dim, hidden_dim, 2, 1)[:-1])
-        self.gru = nn.GRU(hidden_dim + action_dim, hidden_dim, num_layers=2, bidirectional=True, batch_first=True)
+        self.gru = nn.GRU(
+            hidden_dim + action_dim, hidden_dim, num_layers=2, bidirectional=True, batch_first=True
+        )
         self.head = nn.Linear(horizon * 2 * hidden_dim, 2 * skill_dim)
         flax_init_(self.head.weight.T, self.head.bias)
-        for name, weight in self.gru.named_parameters():  # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
+        for (
+            name,
+            weight,
+        ) in (
+            self.gru.named_parameters()
+        ):  # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
             if name.startswith("weight_ih"):
                 for block in weight.data.chunk(3):
                     lecun_normal_(block)
@@ -567,13 +630,17 @@ class SkillEncoder(nn.Module):
                     nn.init.orthogonal_(block)
             else:
                 nn.init.zeros_(weight)
-                if name.startswith("bias_hh"):  # flax has no recurrent bias for the r and z gates: keep those at 0
+                if name.startswith(
+                    "bias_hh"
+                ):  # flax has no recurrent bias for the r and z gates: keep those at 0
                     weight.register_hook(_no_reset_and_update_gradient)
 
     def forward(self, observations, actions):
         features = torch.cat([self.obs_mlp(observations), actions], -1)  # [B, H, hidden + action]
         outputs, _ = self.gru(features)  # [B, H, 2 * hidden], zero initial state
-        mean, log_var = self.head(outputs.flatten(1)).chunk(2, -1)  # the second half is a log-variance
+        mean, log_var = self.head(outputs.flatten(1)).chunk(
+            2, -1
+        )  # the second half is a log-variance
         return mean, log_var
 
 
@@ -603,19 +670,32 @@ def vae_loss(vae, observations, actions, kl_coef):
     log_std_q = 0.5 * log_var_q
     skill = mean_q + log_std_q.exp() * torch.randn_like(mean_q)
     horizon = observations.shape[1]
-    mean_a, log_std_a = vae.decoder(torch.cat([observations, skill[:, None].expand(-1, horizon, -1)], -1))
-    log_prob = (-0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)).sum(-1)
+    mean_a, log_std_a = vae.decoder(
+        torch.cat([observations, skill[:, None].expand(-1, horizon, -1)], -1)
+    )
+    log_prob = (
+        -0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)
+    ).sum(-1)
     recon_loss = -log_prob.mean()
-    kl_loss = gaussian_kl(mean_q, log_std_q, *vae.prior(observations[:, 0])).mean()  # trains the prior too
+    kl_loss = gaussian_kl(
+        mean_q, log_std_q, *vae.prior(observations[:, 0])
+    ).mean()  # trains the prior too
     return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
 
 
-SKILL_KIND = "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
+SKILL_KIND = (
+    "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
+)
 
 
 def skill_settings(args, task, obs_dim, action_dim):
     """What shapes the skills; a skills.pt made with other values is refused."""
-    settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim, skill_horizon=args.skill_horizon)
+    settings = dict(
+        obs_dim=obs_dim,
+        action_dim=action_dim,
+        skill_dim=args.skill_dim,
+        skill_horizon=args.skill_horizon,
+    )
     return dict(skill_maze=tasks.skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
 
 
@@ -634,28 +714,46 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
     runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
     if len(starts) == 0:
-        experiment.fail(f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon")
+        experiment.fail(
+            f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon"
+        )
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
     first_step = 1
     if resume:
         vae.load_state_dict(resume["skills"])
         optimizer.load_state_dict(resume["skills_optimizer"])
-        torch.set_rng_state(resume["torch_rng"])  # nothing below draws random numbers before the first step
+        torch.set_rng_state(
+            resume["torch_rng"]
+        )  # nothing below draws random numbers before the first step
         first_step = resume["offline_step"] + 1
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
-    writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=first_step if resume else None)
+    writer = SummaryWriter(
+        f"runs/{run_name}/pretraining", purge_step=first_step if resume else None
+    )
     observations = torch.as_tensor(dataset.observations)
-    actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))  # as the reference's D4RLDataset
-    starts, offsets, step_start = torch.as_tensor(starts), torch.arange(args.skill_horizon), time.time()
-    batch_size = min(args.vae_batch_size, len(starts))  # a dataset of fewer segments gives all of them
+    actions = torch.as_tensor(
+        np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)
+    )  # as the reference's D4RLDataset
+    starts, offsets, step_start = (
+        torch.as_tensor(starts),
+        torch.arange(args.skill_horizon),
+        time.time(),
+    )
+    batch_size = min(
+        args.vae_batch_size, len(starts)
+    )  # a dataset of fewer segments gives all of them
     for offline_step in range(first_step, args.offline_steps + 1):
         index = starts[draw_distinct(len(starts), batch_size)][:, None] + offsets  # [batch, H]
-        loss, recon_loss, kl_loss = vae_loss(vae, observations[index].to(device), actions[index].to(device), args.kl_coef)
+        loss, recon_loss, kl_loss = vae_loss(
+            vae, observations[index].to(device), actions[index].to(device), args.kl_coef
+        )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
         if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (offline_step % args.vae_log_frequency or args.vae_log_frequency)
+            step_time = (time.time() - step_start) / (
+                offline_step % args.vae_log_frequency or args.vae_log_frequency
+            )
             if not np.isfinite(loss.item()):
                 experiment.fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
             writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
@@ -700,8 +798,15 @@ def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
     for begin in range(0, len(starts), chunk):
         index = starts[begin : begin + chunk, None] + np.arange(horizon)  # [n, H]
         observations = torch.as_tensor(dataset.observations[index], device=device)
-        actions = torch.as_tensor(np.clip(dataset.actions[index], -1 + 1e-5, 1 - 1e-5), device=device)
-        labels.append(torch.tanh(vae.encoder(observations, actions)[0]).clamp(-1 + 1e-5, 1 - 1e-5).cpu().numpy())
+        actions = torch.as_tensor(
+            np.clip(dataset.actions[index], -1 + 1e-5, 1 - 1e-5), device=device
+        )
+        labels.append(
+            torch.tanh(vae.encoder(observations, actions)[0])
+            .clamp(-1 + 1e-5, 1 - 1e-5)
+            .cpu()
+            .numpy()
+        )
     rewards, masks = segment_returns(dataset, starts, horizon, gamma)
     return dict(
         observations=dataset.observations[starts],
@@ -732,7 +837,9 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: torch.Tensor  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: (
+        torch.Tensor
+    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
     next_observations: torch.Tensor
 
 
@@ -741,8 +848,13 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim)
-        self.storage = {key: torch.zeros((capacity, dim), dtype=torch.float32, device=device) for key, dim in shapes.items()}
+        shapes = dict(
+            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
+        )
+        self.storage = {
+            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
+            for key, dim in shapes.items()
+        }
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -753,26 +865,37 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = torch.as_tensor(
+                value, dtype=torch.float32
+            ).reshape(count, -1)
         self.size += count
 
     def sample(self, count):
-        index = torch.randint(0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device)
+        index = torch.randint(
+            0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device
+        )
         return Batch(
             *(
-                self.storage[key][index].squeeze(-1) if key in ("rewards", "masks") else self.storage[key][index]
+                self.storage[key][index].squeeze(-1)
+                if key in ("rewards", "masks")
+                else self.storage[key][index]
                 for key in Batch._fields
             )
         )
 
     def state_dict(self):
         filled = min(self.size, self.capacity)
-        return {"size": self.size, **{key: value[:filled].clone() for key, value in self.storage.items()}}
+        return {
+            "size": self.size,
+            **{key: value[:filled].clone() for key, value in self.storage.items()},
+        }
 
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state["size"]  # the number ever added: where the next write of a full ring buffer goes
+        self.size = state[
+            "size"
+        ]  # the number ever added: where the next write of a full ring buffer goes
 
 
 # [shared:replay-buffer] end
@@ -801,11 +924,21 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -args.skill_dim / 2
-    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args) if args.resume else None
-    run_name = checkpoint["run_name"] if checkpoint else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    checkpoint = (
+        experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
+        if args.resume
+        else None
+    )
+    run_name = (
+        checkpoint["run_name"]
+        if checkpoint
+        else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    )
 
     # ALGO LOGIC: offline phase, the skills
-    vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(device)
+    vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(
+        device
+    )
     # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
     resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
     checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
@@ -814,18 +947,26 @@ if __name__ == "__main__":
         vae.load_state_dict(checkpoint["vae"])
     dataset, starts = None, None
     if args.offline_ratio > 0 or pretrain:
-        dataset, data_task = tasks.load_dataset(task, env, args.dataset_id, args.dataset_path, args.ant)
+        dataset, data_task = tasks.load_dataset(
+            task, env, args.dataset_id, args.dataset_path, args.ant
+        )
         if data_task != task:  # the data was recorded on the D4RL ant
             task, env = data_task, tasks.make_env(data_task)
-        dataset = dataset._replace(rewards=tasks.training_reward(task, dataset.rewards))  # mazes: {0, 1} -> {-1, 0}
+        dataset = dataset._replace(
+            rewards=tasks.training_reward(task, dataset.rewards)
+        )  # mazes: {0, 1} -> {-1, 0}
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
-    expected = skill_settings(args, task, obs_dim, action_dim)  # the skills must match the maze and ant of the data
+    expected = skill_settings(
+        args, task, obs_dim, action_dim
+    )  # the skills must match the maze and ant of the data
     if args.skill_checkpoint and not checkpoint:
         experiment.load_skills(args.skill_checkpoint, vae, SKILL_KIND, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = start_step + 1 if start_step else None  # what was logged at the checkpoint's step came before it
+    purge_step = (
+        start_step + 1 if start_step else None
+    )  # what was logged at the checkpoint's step came before it
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -842,16 +983,24 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
     offline_buffer, dataset_min_reward = None, 0.0
-    if args.offline_ratio > 0 and args.total_timesteps > 0:  # a pretraining-only run needs no high-level data
+    if (
+        args.offline_ratio > 0 and args.total_timesteps > 0
+    ):  # a pretraining-only run needs no high-level data
         segments = relabel_segments(dataset, starts, vae, args.skill_horizon, args.gamma, device)
         offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
         offline_buffer.extend(**segments)
-        dataset_min_reward = float(segments["rewards"].min())  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        dataset_min_reward = float(
+            segments["rewards"].min()
+        )  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
     del dataset
-    online_buffer = ReplayBuffer(obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device)
+    online_buffer = ReplayBuffer(
+        obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
+    )
 
     # ALGO LOGIC: the online high-level agent over tanh-squashed skills
-    agent = RLPDAgent(obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature).to(device)
+    agent = RLPDAgent(
+        obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature
+    ).to(device)
     rnd = RND(obs_dim, args.skill_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, args.skill_dim, args.hidden_dim).to(device)
     optimizers = {
@@ -859,23 +1008,38 @@ if __name__ == "__main__":
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
-    update_calls = (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
+    update_calls = (
+        (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
+    )
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
-    if args.prior_kl_coef > 0:  # "Ours (KL)": SPiRL's KL to the skill prior replaces the entropy bonus
+    if (
+        args.prior_kl_coef > 0
+    ):  # "Ours (KL)": SPiRL's KL to the skill prior replaces the entropy bonus
         actor_loss = kl_actor_loss_fn(vae.prior, args.prior_kl_coef)
-    offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    offline_per_minibatch = (
+        round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
+    )
     online_per_minibatch = args.batch_size - offline_per_minibatch
     # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = offline_buffer is not None and args.offline_relabel_type != "gt" and online_per_minibatch > 0
+    train_reward_model = (
+        offline_buffer is not None
+        and args.offline_relabel_type != "gt"
+        and online_per_minibatch > 0
+    )
     free_cells = (
-        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1] if task.maze_map else []
+        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+        if task.maze_map
+        else []
     )
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = None, {}  # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = (
+        None,
+        {},
+    )  # the newest online minibatch (the reward model trains on it) and the newest losses
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -886,7 +1050,10 @@ if __name__ == "__main__":
         torch.set_rng_state(checkpoint["torch_rng"])
         experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
-        last_eval_success, visited_cells = checkpoint["last_eval_success"], set(checkpoint["visited_cells"])
+        last_eval_success, visited_cells = (
+            checkpoint["last_eval_success"],
+            set(checkpoint["visited_cells"]),
+        )
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
@@ -912,7 +1079,9 @@ if __name__ == "__main__":
 
     eval_generator, eval_skill = torch.Generator(device=device), None
 
-    def policy(obs, step_in_episode):  # deterministic high level every H steps, sampled decoder (as the reference)
+    def policy(
+        obs, step_in_episode
+    ):  # deterministic high level every H steps, sampled decoder (as the reference)
         global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
@@ -920,25 +1089,39 @@ if __name__ == "__main__":
         return vae.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
-    needs_reset, global_step, progress = True, start_step, experiment.Progress(writer, args, run_name, start_step)
+    needs_reset, global_step, progress = (
+        True,
+        start_step,
+        experiment.Progress(writer, args, run_name, start_step),
+    )
     # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
     next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
     next_checkpoint = (
-        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency if args.checkpoint_frequency else None
+        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+        if args.checkpoint_frequency
+        else None
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))  # the decoder's evaluation samples
+            eval_generator.manual_seed(
+                tasks.episode_seed(args.seed, 2, global_step)
+            )  # the decoder's evaluation samples
             # [shared:evaluation] begin
             returns, lengths, successes = experiment.evaluate(
-                task, eval_env, policy, args.eval_episodes, tasks.episode_seed(args.seed, 1, global_step)
+                task,
+                eval_env,
+                policy,
+                args.eval_episodes,
+                tasks.episode_seed(args.seed, 1, global_step),
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
             writer.add_scalar("eval/episodic_length", lengths.mean(), global_step)
             writer.add_scalar("eval/success_rate", last_eval_success, global_step)
             if free_cells:
-                writer.add_scalar("charts/coverage", len(visited_cells) / len(free_cells), global_step)
+                writer.add_scalar(
+                    "charts/coverage", len(visited_cells) / len(free_cells), global_step
+                )
             while next_eval <= global_step:
                 next_eval += args.eval_frequency
             # [shared:evaluation] end
@@ -946,8 +1129,12 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if next_checkpoint is not None and global_step >= next_checkpoint:  # at an episode start, so resuming is exact
-                experiment.save_checkpoint(f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step))
+            if (
+                next_checkpoint is not None and global_step >= next_checkpoint
+            ):  # at an episode start, so resuming is exact
+                experiment.save_checkpoint(
+                    f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
+                )
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
             obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
@@ -956,7 +1143,9 @@ if __name__ == "__main__":
 
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         with torch.no_grad():
-            if global_step < args.learning_starts:  # warm-up: skills from the state-conditioned prior
+            if (
+                global_step < args.learning_starts
+            ):  # warm-up: skills from the state-conditioned prior
                 action = torch.tanh(vae.prior.sample(obs_tensor)).clamp(-tanh_bound, tanh_bound)
             else:
                 action = agent.actor.sample(obs_tensor)[0].clamp(-tanh_bound, tanh_bound)
@@ -978,7 +1167,9 @@ if __name__ == "__main__":
         if terminated or truncated:
             writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
             writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
-            writer.add_scalar("charts/episodic_success", float(tasks.episode_success(task, info)), global_step)
+            writer.add_scalar(
+                "charts/episodic_success", float(tasks.episode_success(task, info)), global_step
+            )
             needs_reset = True
         # [shared:episode-end] end
 
@@ -987,7 +1178,9 @@ if __name__ == "__main__":
             for _ in range(args.updates_per_step):
                 online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
                 offline = None
-                if offline_buffer is not None:  # SUPE: the prior data used a second time, labelled optimistically
+                if (
+                    offline_buffer is not None
+                ):  # SUPE: the prior data used a second time, labelled optimistically
                     offline = label_offline_batch(
                         offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                         args.offline_relabel_type,
@@ -997,7 +1190,9 @@ if __name__ == "__main__":
                         args.rnd_offline,
                     )
                 online_rewards = (
-                    online.rewards + rnd.bonus(online.observations, online.actions) if args.rnd_online else online.rewards
+                    online.rewards + rnd.bonus(online.observations, online.actions)
+                    if args.rnd_online
+                    else online.rewards
                 )
                 batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
                 losses = rlpd_update(agent, optimizers, batch, args, (critic_loss, actor_loss))
@@ -1005,7 +1200,9 @@ if __name__ == "__main__":
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
-        if step_before >= args.rnd_learning_starts:  # RND trains on the single newest high-level transition
+        if (
+            step_before >= args.rnd_learning_starts
+        ):  # RND trains on the single newest high-level transition
             # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)
@@ -1015,7 +1212,9 @@ if __name__ == "__main__":
             # [shared:rnd-step] end
 
         # TRY NOT TO MODIFY: losses and SPS every 100 env steps, a console line every 1,000
-        progress.log(step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step)
+        progress.log(
+            step_before, global_step, losses, checkpoint_state, last_eval_success, first_goal_step
+        )
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"

@@ -25,7 +25,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.mujoco import MujocoEnv
 
-with contextlib.redirect_stderr(io.StringIO()):  # gymnasium-robotics prints an unrelated Adroit notice at import
+with contextlib.redirect_stderr(
+    io.StringIO()
+):  # gymnasium-robotics prints an unrelated Adroit notice at import
     import gymnasium_robotics
     from gymnasium_robotics.envs.maze import maps
 
@@ -41,7 +43,9 @@ class Task:
     dataset_id: Optional[str] = None  # the default Minari dataset
     maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
     kitchen_tasks: tuple = ()
-    ant: Optional[str] = None  # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
+    ant: Optional[str] = (
+        None  # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
+    )
 
 
 def _with_start_and_goal(layout, goal_cell):
@@ -58,7 +62,11 @@ def _build_tasks():
         "medium": (maps.MEDIUM_MAZE, {"": (6, 6), "-2": (1, 5), "-3": (6, 1), "-4": (6, 3)}),
         "large": (maps.LARGE_MAZE, {"": (7, 9), "-2": (7, 2), "-3": (1, 10), "-4": (7, 6)}),
     }
-    antmaze = {"umaze": "AntMaze_UMaze-v5", "medium": "AntMaze_Medium-v5", "large": "AntMaze_Large-v5"}
+    antmaze = {
+        "umaze": "AntMaze_UMaze-v5",
+        "medium": "AntMaze_Medium-v5",
+        "large": "AntMaze_Large-v5",
+    }
     pointmaze_steps = {"umaze": 300, "medium": 600, "large": 800}
     for maze, datasets in [
         ("umaze", ["umaze", "umaze-diverse"]),
@@ -71,15 +79,30 @@ def _build_tasks():
             for name in datasets:
                 task_id = f"antmaze-{name}-v2{suffix}"
                 tasks[task_id] = Task(
-                    task_id, "antmaze", antmaze[maze], steps, f"D4RL/antmaze/{name}-v1", maze_map, ant="gymnasium"
+                    task_id,
+                    "antmaze",
+                    antmaze[maze],
+                    steps,
+                    f"D4RL/antmaze/{name}-v1",
+                    maze_map,
+                    ant="gymnasium",
                 )
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
-            tasks[task_id] = Task(task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map)
+            tasks[task_id] = Task(
+                task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map
+            )
     # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
-    corridor, short_corridor = ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5), ((1,) * 4, (1, "r", "g", 1), (1,) * 4)
-    tasks["antmaze-tiny-v0"] = Task("antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor, ant="gymnasium")
-    tasks["pointmaze-tiny-v0"] = Task("pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor)
+    corridor, short_corridor = (
+        ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5),
+        ((1,) * 4, (1, "r", "g", 1), (1,) * 4),
+    )
+    tasks["antmaze-tiny-v0"] = Task(
+        "antmaze-tiny-v0", "antmaze", "AntMaze_UMaze-v5", 100, None, corridor, ant="gymnasium"
+    )
+    tasks["pointmaze-tiny-v0"] = Task(
+        "pointmaze-tiny-v0", "pointmaze", "PointMaze_UMaze-v3", 100, None, short_corridor
+    )
     kitchen = {
         "complete": ("microwave", "kettle", "light switch", "slide cabinet"),
         "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
@@ -87,18 +110,28 @@ def _build_tasks():
     }
     for name, subtasks in kitchen.items():
         task_id = f"kitchen-{name}-v0"
-        tasks[task_id] = Task(task_id, "kitchen", "FrankaKitchen-v1", 280, f"D4RL/kitchen/{name}-v2", None, subtasks)
+        tasks[task_id] = Task(
+            task_id, "kitchen", "FrankaKitchen-v1", 280, f"D4RL/kitchen/{name}-v2", None, subtasks
+        )
     return tasks
 
 
 TASKS = _build_tasks()
 # per-domain settings of the SUPE README commands, shared by every method (an explicit flag always wins)
 DOMAIN_DEFAULTS = {
-    "antmaze": dict(offline_relabel_type="min", num_min_qs=1, init_temperature=0.05, rm_learning_starts=10_000),
-    "kitchen": dict(offline_relabel_type="pred", num_min_qs=2, init_temperature=1.0, rm_learning_starts=5_000),
+    "antmaze": dict(
+        offline_relabel_type="min", num_min_qs=1, init_temperature=0.05, rm_learning_starts=10_000
+    ),
+    "kitchen": dict(
+        offline_relabel_type="pred", num_min_qs=2, init_temperature=1.0, rm_learning_starts=5_000
+    ),
 }
-DOMAIN_DEFAULTS["pointmaze"] = DOMAIN_DEFAULTS["antmaze"]  # point mazes reuse AntMaze's algorithm settings
-KITCHEN_OBS_INDICES = np.r_[0:9, 18:39]  # robot qpos (9) + object qpos (21): SUPE's 30-dim goal-masked observation
+DOMAIN_DEFAULTS["pointmaze"] = DOMAIN_DEFAULTS[
+    "antmaze"
+]  # point mazes reuse AntMaze's algorithm settings
+KITCHEN_OBS_INDICES = np.r_[
+    0:9, 18:39
+]  # robot qpos (9) + object qpos (21): SUPE's 30-dim goal-masked observation
 
 
 def fail(message):
@@ -125,7 +158,9 @@ def flatten_observation(domain, obs):
     if not isinstance(obs, dict):  # the D4RL ant's observation is flat already
         return np.asarray(obs, dtype=np.float32)
     if domain == "antmaze":  # D4RL's 29-dim layout: xy first, then the 27-dim ant state
-        return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(np.float32)
+        return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(
+            np.float32
+        )
     if domain == "pointmaze":  # [x, y, vx, vy]
         return np.asarray(obs["observation"], dtype=np.float32)
     return np.asarray(obs["observation"], dtype=np.float32)[..., KITCHEN_OBS_INDICES]
@@ -143,21 +178,39 @@ class D4RLAntMaze(MujocoEnv):
     def __init__(self, maze_map, continuing=False, render_mode=None):
         import xml.etree.ElementTree as ElementTree
 
-        ogbench_assets = os.path.join(os.path.dirname(importlib.util.find_spec("ogbench").origin), "locomaze", "assets")
+        ogbench_assets = os.path.join(
+            os.path.dirname(importlib.util.find_spec("ogbench").origin), "locomaze", "assets"
+        )
         tree = ElementTree.parse(os.path.join(ogbench_assets, "ant.xml"))
         for i, row in enumerate(maze_map):
             for j, cell in enumerate(row):
                 if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks
-                    block = dict(type="box", pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall")
-                    ElementTree.SubElement(tree.find(".//worldbody"), "geom", contype="1", conaffinity="1", **block)
-        cells = {cell: np.array([4.0 * j - 4, 4.0 * i - 4]) for i, row in enumerate(maze_map) for j, cell in enumerate(row)}
-        self.start_xy, self.goal_cell_xy, self.continuing = cells.get("r", np.zeros(2)), cells.get("g"), continuing
+                    block = dict(
+                        type="box", pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall"
+                    )
+                    ElementTree.SubElement(
+                        tree.find(".//worldbody"), "geom", contype="1", conaffinity="1", **block
+                    )
+        cells = {
+            cell: np.array([4.0 * j - 4, 4.0 * i - 4])
+            for i, row in enumerate(maze_map)
+            for j, cell in enumerate(row)
+        }
+        self.start_xy, self.goal_cell_xy, self.continuing = (
+            cells.get("r", np.zeros(2)),
+            cells.get("g"),
+            continuing,
+        )
         self.goal = self.goal_cell_xy
         space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
-        with tempfile.TemporaryDirectory() as folder:  # MuJoCo reads the file once, to compile the model
+        with (
+            tempfile.TemporaryDirectory() as folder
+        ):  # MuJoCo reads the file once, to compile the model
             xml_path = os.path.join(folder, "ant_maze.xml")
             tree.write(xml_path)
-            MujocoEnv.__init__(self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode)
+            MujocoEnv.__init__(
+                self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode
+            )
 
     def step(self, action):
         self.do_simulation(action, self.frame_skip)
@@ -170,7 +223,11 @@ class D4RLAntMaze(MujocoEnv):
         qpos[:2] += self.start_xy
         self.set_state(qpos, self.init_qvel + 0.1 * self.np_random.standard_normal(self.model.nv))
         if self.goal_cell_xy is not None:
-            self.goal = self.goal_cell_xy + self.np_random.uniform(0, 1, 2) + self.np_random.uniform(0, 0.5, 2)
+            self.goal = (
+                self.goal_cell_xy
+                + self.np_random.uniform(0, 1, 2)
+                + self.np_random.uniform(0, 0.5, 2)
+            )
         return np.concatenate([self.data.qpos, self.data.qvel])
 
 
@@ -189,9 +246,13 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
             render_mode=render_mode,
         )
     elif task.ant == "d4rl":
-        env = gym.wrappers.TimeLimit(D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps)
+        env = gym.wrappers.TimeLimit(
+            D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps
+        )
     else:
-        extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}  # 27-dim ant state
+        extra = (
+            {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
+        )  # 27-dim ant state
         env = gym.make(
             task.gym_id,
             maze_map=[list(row) for row in task.maze_map],
@@ -202,11 +263,16 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
         )
     if video_folder:  # the first episode of every evaluation round
         env = gym.wrappers.RecordVideo(
-            env, video_folder, lambda episode: episode % episodes_per_video == 0, disable_logger=True
+            env,
+            video_folder,
+            lambda episode: episode % episodes_per_video == 0,
+            disable_logger=True,
         )
     flat_dim = flatten_observation(task.domain, env.observation_space.sample()).shape[-1]
     flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim,), np.float32)
-    env = gym.wrappers.TransformObservation(env, lambda obs: flatten_observation(task.domain, obs), flat_space)
+    env = gym.wrappers.TransformObservation(
+        env, lambda obs: flatten_observation(task.domain, obs), flat_space
+    )
     env = gym.wrappers.RecordEpisodeStatistics(env)
     return gym.wrappers.ClipAction(env)
 
@@ -256,7 +322,9 @@ class Dataset(NamedTuple):
     rewards: np.ndarray
     terminals: np.ndarray  # the episode ended in a true terminal state
     next_observations: np.ndarray
-    episode_ends: np.ndarray  # the last transition of an episode (next_observations[i] != observations[i + 1])
+    episode_ends: (
+        np.ndarray
+    )  # the last transition of an episode (next_observations[i] != observations[i + 1])
 
 
 def _minari_dataset(dataset_id, dataset_path, maze_task=None):
@@ -264,10 +332,14 @@ def _minari_dataset(dataset_id, dataset_path, maze_task=None):
 
     if dataset_path is not None:
         data_dir = (
-            dataset_path if os.path.exists(os.path.join(dataset_path, "metadata.json")) else os.path.join(dataset_path, "data")
+            dataset_path
+            if os.path.exists(os.path.join(dataset_path, "metadata.json"))
+            else os.path.join(dataset_path, "data")
         )
         if not os.path.exists(os.path.join(data_dir, "metadata.json")):
-            fail(f"--dataset-path {dataset_path} is neither a Minari dataset directory nor an .hdf5/.npz file")
+            fail(
+                f"--dataset-path {dataset_path} is neither a Minari dataset directory nor an .hdf5/.npz file"
+            )
         try:
             return minari.MinariDataset(data_dir)
         except Exception as error:
@@ -285,7 +357,9 @@ def _minari_dataset(dataset_id, dataset_path, maze_task=None):
         pass
     except Exception as error:
         fail(f"cannot read the Minari dataset {dataset_id} under {root}: {error}")
-    if dataset_id.startswith("local/"):  # made on a machine by tools/make_maze_dataset.py, never downloaded
+    if dataset_id.startswith(
+        "local/"
+    ):  # made on a machine by tools/make_maze_dataset.py, never downloaded
         fail(
             f"dataset {dataset_id} is not in {root}: ids in local/ are made by tools/make_maze_dataset.py "
             f"(--dataset-id {dataset_id}); set MINARI_DATASETS_PATH to where it was written, or pass --dataset-path"
@@ -295,9 +369,13 @@ def _minari_dataset(dataset_id, dataset_path, maze_task=None):
 
         socket.create_connection(("huggingface.co", 443), timeout=5).close()
     except ImportError:
-        fail(f"dataset {dataset_id} is not in {root} and huggingface_hub is missing, so it cannot be downloaded; {how_to}")
+        fail(
+            f"dataset {dataset_id} is not in {root} and huggingface_hub is missing, so it cannot be downloaded; {how_to}"
+        )
     except OSError:
-        fail(f"dataset {dataset_id} is not in {root} and huggingface.co cannot be reached; {how_to}")
+        fail(
+            f"dataset {dataset_id} is not in {root} and huggingface.co cannot be reached; {how_to}"
+        )
     print(f"downloading {dataset_id} into {root} (first use only)")
     try:
         return minari.load_dataset(dataset_id, download=True)
@@ -310,12 +388,17 @@ def _flatten_minari(domain, dataset):
     for episode in dataset.iterate_episodes():
         obs = flatten_observation(domain, episode.observations)
         steps = len(episode.actions)
-        if len(obs) != steps + 1:  # Minari stores T+1 observations (v0 datasets did not: Minari#199)
-            fail(f"episode {episode.id} of {dataset.spec.dataset_id} has {len(obs)} observations for {steps} steps")
+        if (
+            len(obs) != steps + 1
+        ):  # Minari stores T+1 observations (v0 datasets did not: Minari#199)
+            fail(
+                f"episode {episode.id} of {dataset.spec.dataset_id} has {len(obs)} observations for {steps} steps"
+            )
         ends = np.zeros(steps, dtype=bool)
         ends[-1] = True
         for key, value in zip(
-            Dataset._fields, (obs[:-1], episode.actions, episode.rewards, episode.terminations, obs[1:], ends)
+            Dataset._fields,
+            (obs[:-1], episode.actions, episode.rewards, episode.terminations, obs[1:], ends),
         ):
             parts[key].append(np.asarray(value))
     return {key: np.concatenate(value) for key, value in parts.items()}
@@ -339,15 +422,23 @@ def _read_d4rl_file(task, path):
             import h5py
 
             with h5py.File(path, "r") as file:
-                raw = {key: file[key][()] for key in file.keys() if isinstance(file[key], h5py.Dataset)}
+                raw = {
+                    key: file[key][()] for key in file.keys() if isinstance(file[key], h5py.Dataset)
+                }
     except Exception as error:
         fail(f"cannot read dataset file {path}: {error}")
     if "rewards" not in raw and {"observations", "actions", "terminals", "qpos"} <= set(raw):
         # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
-        print(f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0")
+        print(
+            f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0"
+        )
         zeros = np.zeros(len(raw["terminals"]))
         raw = dict(
-            observations=raw["observations"], actions=raw["actions"], rewards=zeros, terminals=zeros, timeouts=raw["terminals"]
+            observations=raw["observations"],
+            actions=raw["actions"],
+            rewards=zeros,
+            terminals=zeros,
+            timeouts=raw["terminals"],
         )
     missing = [key for key in ("observations", "actions", "rewards", "terminals") if key not in raw]
     if missing:
@@ -355,8 +446,14 @@ def _read_d4rl_file(task, path):
     dims = {"observations": 2, "actions": 2, "rewards": 1, "terminals": 1}
     if any(raw[key].ndim != ndim for key, ndim in dims.items()):
         shapes = ", ".join(f"{key} {raw[key].shape}" for key in dims)
-        fail(f"dataset file {path}: observations and actions must be (steps, size), rewards and terminals (steps,); {shapes}")
-    per_step = [key for key in ("actions", "rewards", "terminals", "timeouts", "next_observations") if key in raw]
+        fail(
+            f"dataset file {path}: observations and actions must be (steps, size), rewards and terminals (steps,); {shapes}"
+        )
+    per_step = [
+        key
+        for key in ("actions", "rewards", "terminals", "timeouts", "next_observations")
+        if key in raw
+    ]
     lengths = {key: len(raw[key]) for key in ["observations", *per_step]}
     if len(set(lengths.values())) > 1:
         fail(f"dataset file {path}: its per-step arrays differ in length {lengths}")
@@ -368,7 +465,10 @@ def _read_d4rl_file(task, path):
     else:
         timeouts = _step_counter_timeouts(raw["terminals"].astype(bool), task.max_episode_steps)
     if "next_observations" in raw:
-        next_obs, keep = raw["next_observations"].astype(np.float32)[:, : obs.shape[1]], np.ones(len(obs), dtype=bool)
+        next_obs, keep = (
+            raw["next_observations"].astype(np.float32)[:, : obs.shape[1]],
+            np.ones(len(obs), dtype=bool),
+        )
     else:  # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
         next_obs, keep = np.concatenate([obs[1:], obs[-1:]]), ~timeouts
         keep[-1] = False
@@ -398,12 +498,17 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
         if dataset_id is None and dataset_path is None:
             fail(f"--env {task.name} has no default dataset; pass --dataset-id or --dataset-path")
         data, source = (
-            _flatten_minari(task.domain, _minari_dataset(dataset_id, dataset_path, task.name if task.maze_map else None)),
+            _flatten_minari(
+                task.domain,
+                _minari_dataset(dataset_id, dataset_path, task.name if task.maze_map else None),
+            ),
             dataset_path or dataset_id,
         )
     data = Dataset(
         **{
-            key: np.asarray(data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool)
+            key: np.asarray(
+                data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool
+            )
             for key in Dataset._fields
         }
     )
@@ -413,11 +518,16 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
             f"dataset {source} has observation size {data.observations.shape[1]} and action size {data.actions.shape[1]}, "
             f"but {task.name} has {obs_dim} and {action_dim}"
         )
-    if not all(np.isfinite(array).all() for array in (data.observations, data.actions, data.rewards, data.next_observations)):
+    if not all(
+        np.isfinite(array).all()
+        for array in (data.observations, data.actions, data.rewards, data.next_observations)
+    ):
         fail(f"dataset {source} contains NaN or inf values")
     if task.maze_map is not None:
         task = ant_of_the_data(task, data.observations[:, :2], source, ant)
-    print(f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}")
+    print(
+        f"offline data: {len(data.observations):,} transitions, {int(data.episode_ends.sum()):,} episodes from {source}"
+    )
     return data, task
 
 
@@ -425,12 +535,18 @@ def ant_of_the_data(task, xy, source, requested=None):
     """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
     frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
     candidates = [task]
-    if task.domain == "antmaze":  # the other ant too: picked when --ant is not given, else named in the refusal
-        candidates.append(dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl"))
+    if (
+        task.domain == "antmaze"
+    ):  # the other ant too: picked when --ant is not given, else named in the refusal
+        candidates.append(
+            dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl")
+        )
     fractions = []
     for candidate in candidates:
         row, col = maze_cell_of(candidate, xy)
-        inside = (row >= 0) & (row < len(task.maze_map)) & (col >= 0) & (col < len(task.maze_map[0]))
+        inside = (
+            (row >= 0) & (row < len(task.maze_map)) & (col >= 0) & (col < len(task.maze_map[0]))
+        )
         free = np.zeros(len(row), dtype=bool)
         free[inside] = np.array(task.maze_map, dtype=object)[row[inside], col[inside]] != 1
         fractions.append(free.mean())
@@ -440,7 +556,8 @@ def ant_of_the_data(task, xy, source, requested=None):
         if requested and len(candidates) == 2 and fractions[1] >= 0.95:
             other = candidates[1].ant
             cause = (
-                f"the data lies in the {other} ant's frame ({fractions[1]:.0%} there): pass --ant {other}, or leave --ant out"
+                f"the data lies in the {other} ant's frame ({fractions[1]:.0%} there): "
+                f"pass --ant {other}, or leave --ant out"
             )
         else:
             cause = "the data belongs to another maze"

@@ -23,7 +23,9 @@ import tasks  # noqa: E402  (the task table and the env wrappers the methods use
 
 @dataclass
 class Args:
-    tasks: List[str] = field(default_factory=lambda: ["pointmaze-medium-v2", "pointmaze-medium-v2-2"])
+    tasks: List[str] = field(
+        default_factory=lambda: ["pointmaze-medium-v2", "pointmaze-medium-v2-2"]
+    )
     """point-maze tasks to test (the methods' task names)"""
     directions: int = 32
     """fixed actions per task, evenly spaced in angle"""
@@ -68,13 +70,20 @@ def main(args):
     ]
     for task_id in args.tasks:
         task = tasks.TASKS[task_id]
-        goal = next((r, c) for r, row in enumerate(task.maze_map) for c, cell in enumerate(row) if cell == "g")
+        goal = next(
+            (r, c)
+            for r, row in enumerate(task.maze_map)
+            for c, cell in enumerate(row)
+            if cell == "g"
+        )
         reaching, earliest = [], None
         for k in range(args.directions):
             angle = 2 * math.pi * k / args.directions
             action = np.array([math.cos(angle), math.sin(angle)], np.float32)
             action /= np.abs(action).max()
-            steps = [s for s in (push(task, action, seed) for seed in range(args.seeds)) if s is not None]
+            steps = [
+                s for s in (push(task, action, seed) for seed in range(args.seeds)) if s is not None
+            ]
             if steps:
                 reaching.append(round(math.degrees(angle)))
                 earliest = min(steps) if earliest is None else min(earliest, min(steps))

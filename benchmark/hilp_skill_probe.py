@@ -65,7 +65,9 @@ def distance_probe(hilp, task, observations, num_pairs, rng):
     pairs = rng.integers(0, len(observations), (2, num_pairs))
     rows, cols = tasks.maze_cell_of(task, observations[pairs.ravel(), :2])
     first_cells, second_cells = np.stack([rows, cols], -1).reshape(2, num_pairs, 2).tolist()
-    tables = {tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells}  # one BFS per source cell
+    tables = {
+        tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells
+    }  # one BFS per source cell
     maze_distance = [tables[tuple(a)][tuple(b)] for a, b in zip(first_cells, second_cells)]
     first, second = (hilp.represent(torch.as_tensor(observations[index])) for index in pairs)
     return float(spearmanr((first - second).norm(dim=-1).numpy(), maze_distance).statistic)
@@ -85,7 +87,11 @@ def zero_shot_probe(hilp, task, num_episodes, seed, sample):
             goal_phi[0] = hilp.represent(torch.as_tensor(goal)[None])
         obs = torch.as_tensor(obs)[None]
         skill = hilp_script.unit_skill(goal_phi[0] - hilp.represent(obs))
-        action = hilp.act(obs, skill, generator) if sample else hilp.actor(obs, skill)[0].clamp(-1.0, 1.0)
+        action = (
+            hilp.act(obs, skill, generator)
+            if sample
+            else hilp.actor(obs, skill)[0].clamp(-1.0, 1.0)
+        )
         return action[0].numpy()
 
     _, _, successes = experiment.evaluate(task, env, policy, num_episodes, seed)
@@ -99,7 +105,9 @@ def load_hilp(path, task, trained=True):
     shapes = [settings[key] for key in ("obs_dim", "action_dim", "hilp_hidden_dim", "skill_dim")]
     hilp = hilp_script.HILP(*shapes)
     if trained:
-        experiment.load_skills(path, hilp, hilp_script.SKILL_KIND, {"skill_maze": tasks.skill_maze(task)})
+        experiment.load_skills(
+            path, hilp, hilp_script.SKILL_KIND, {"skill_maze": tasks.skill_maze(task)}
+        )
     return hilp.eval()
 
 
@@ -115,10 +123,17 @@ def main(args):
     for name, path, trained in [floor] + [(path, path, True) for path in args.skill_checkpoints]:
         torch.manual_seed(args.seed)
         hilp = load_hilp(path, task, trained)
-        rho = distance_probe(hilp, task, dataset.observations, args.num_pairs, np.random.default_rng(args.seed))
-        mean, sampled = (zero_shot_probe(hilp, task, args.num_episodes, args.seed, sample) for sample in (False, True))
+        rho = distance_probe(
+            hilp, task, dataset.observations, args.num_pairs, np.random.default_rng(args.seed)
+        )
+        mean, sampled = (
+            zero_shot_probe(hilp, task, args.num_episodes, args.seed, sample)
+            for sample in (False, True)
+        )
         rows.append((name, rho, mean, sampled))
-        print(f"{name}: distance rank correlation {rho:.3f}, zero-shot success {mean:.2f} (mean), {sampled:.2f} (sampled)")
+        print(
+            f"{name}: distance rank correlation {rho:.3f}, zero-shot success {mean:.2f} (mean), {sampled:.2f} (sampled)"
+        )
     datasets_path = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
     if os.path.isabs(datasets_path) and datasets_path.startswith(os.getcwd() + os.sep):
         datasets_path = os.path.relpath(datasets_path)
@@ -130,7 +145,10 @@ def main(args):
         "",
         "| skills | distance rank correlation | zero-shot success, mean action | zero-shot success, sampled action |",
         "|---|---|---|---|",
-        *(f"| {name} | {rho:.3f} | {mean:.2f} | {sampled:.2f} |" for name, rho, mean, sampled in rows),
+        *(
+            f"| {name} | {rho:.3f} | {mean:.2f} | {sampled:.2f} |"
+            for name, rho, mean, sampled in rows
+        ),
         "",
         f"Command: `MINARI_DATASETS_PATH={datasets_path} python benchmark/hilp_skill_probe.py {' '.join(sys.argv[1:])}`",
     ]

@@ -118,7 +118,9 @@ class Actor(nn.Module):
 class LogTemperature(nn.Module):
     @nn.compact
     def __call__(self):
-        return self.param("log_alpha", lambda _: jnp.asarray(math.log(INIT_TEMPERATURE), jnp.float32))
+        return self.param(
+            "log_alpha", lambda _: jnp.asarray(math.log(INIT_TEMPERATURE), jnp.float32)
+        )
 
 
 def squashed_sample(mean, log_std, key):
@@ -141,20 +143,30 @@ class Learner(NamedTuple):
 def critic_step(learner, minibatch, num_min_qs):
     """One critic step on one minibatch, then the Polyak step of every target critic."""
     key, action_key, subset_key = jax.random.split(learner.key, 3)
-    mean, log_std = learner.actor.apply_fn({"params": learner.actor.params}, minibatch["next_observations"])
-    next_actions, _ = squashed_sample(mean, log_std, action_key)  # no entropy backup: the log-prob is unused
+    mean, log_std = learner.actor.apply_fn(
+        {"params": learner.actor.params}, minibatch["next_observations"]
+    )
+    next_actions, _ = squashed_sample(
+        mean, log_std, action_key
+    )  # no entropy backup: the log-prob is unused
     subset = jax.random.choice(subset_key, NUM_QS, (num_min_qs,), replace=False)
     subset_params = jax.tree_util.tree_map(lambda leaf: leaf[subset], learner.target_params)
-    next_q = CriticEnsemble(num_min_qs).apply({"params": subset_params}, minibatch["next_observations"], next_actions)
+    next_q = CriticEnsemble(num_min_qs).apply(
+        {"params": subset_params}, minibatch["next_observations"], next_actions
+    )
     target_q = minibatch["rewards"] + DISCOUNT * minibatch["masks"] * next_q.min(0)
 
     def loss_fn(params):
-        q = learner.critic.apply_fn({"params": params}, minibatch["observations"], minibatch["actions"])
+        q = learner.critic.apply_fn(
+            {"params": params}, minibatch["observations"], minibatch["actions"]
+        )
         return jnp.mean((q - target_q) ** 2), q.mean()
 
     grads, q_mean = jax.grad(loss_fn, has_aux=True)(learner.critic.params)
     critic = learner.critic.apply_gradients(grads=grads)
-    target_params = jax.tree_util.tree_map(lambda new, old: TAU * new + (1 - TAU) * old, critic.params, learner.target_params)
+    target_params = jax.tree_util.tree_map(
+        lambda new, old: TAU * new + (1 - TAU) * old, critic.params, learner.target_params
+    )
     return learner._replace(key=key, critic=critic, target_params=target_params), q_mean
 
 
@@ -165,7 +177,9 @@ def actor_step(learner, minibatch):
     def loss_fn(params):
         mean, log_std = learner.actor.apply_fn({"params": params}, minibatch["observations"])
         actions, log_probs = squashed_sample(mean, log_std, action_key)
-        q = learner.critic.apply_fn({"params": learner.critic.params}, minibatch["observations"], actions).mean(0)
+        q = learner.critic.apply_fn(
+            {"params": learner.critic.params}, minibatch["observations"], actions
+        ).mean(0)
         return jnp.mean(alpha * log_probs - q), -log_probs.mean()
 
     grads, entropy = jax.grad(loss_fn, has_aux=True)(learner.actor.params)
@@ -174,7 +188,9 @@ def actor_step(learner, minibatch):
 
 def temperature_step(learner, entropy):
     def loss_fn(params):  # the gradient with respect to log-alpha
-        return jnp.exp(learner.temperature.apply_fn({"params": params})) * (entropy - TARGET_ENTROPY)
+        return jnp.exp(learner.temperature.apply_fn({"params": params})) * (
+            entropy - TARGET_ENTROPY
+        )
 
     grads = jax.grad(loss_fn)(learner.temperature.params)
     return learner._replace(temperature=learner.temperature.apply_gradients(grads=grads))
@@ -184,8 +200,12 @@ def temperature_step(learner, entropy):
 def update(learner, batch, utd, num_min_qs):
     """One update call: UTD critic steps under `lax.scan` over consecutive minibatches, one actor and one temperature
     step on the last minibatch."""
-    minibatches = jax.tree_util.tree_map(lambda x: x.reshape(utd, x.shape[0] // utd, *x.shape[1:]), batch)
-    learner, q_means = jax.lax.scan(lambda carry, mb: critic_step(carry, mb, num_min_qs), learner, minibatches)
+    minibatches = jax.tree_util.tree_map(
+        lambda x: x.reshape(utd, x.shape[0] // utd, *x.shape[1:]), batch
+    )
+    learner, q_means = jax.lax.scan(
+        lambda carry, mb: critic_step(carry, mb, num_min_qs), learner, minibatches
+    )
     learner, entropy = actor_step(learner, jax.tree_util.tree_map(lambda x: x[-1], minibatches))
     return temperature_step(learner, entropy), {"q": q_means[-1], "entropy": entropy}
 
@@ -215,9 +235,13 @@ def rnd_update(rnd, observations, actions):
     targets = rnd.predictor.apply_fn({"params": rnd.target_params}, observations, actions)
 
     def loss_fn(params):
-        return jnp.mean((rnd.predictor.apply_fn({"params": params}, observations, actions) - targets) ** 2)
+        return jnp.mean(
+            (rnd.predictor.apply_fn({"params": params}, observations, actions) - targets) ** 2
+        )
 
-    return rnd._replace(predictor=rnd.predictor.apply_gradients(grads=jax.grad(loss_fn)(rnd.predictor.params)))
+    return rnd._replace(
+        predictor=rnd.predictor.apply_gradients(grads=jax.grad(loss_fn)(rnd.predictor.params))
+    )
 
 
 class RewardModel(NamedTuple):
@@ -238,7 +262,9 @@ def rm_update(model, batch, utd):
         rows = {name: x[i * size : (i + 1) * size] for name, x in batch.items()}
 
         def reward_loss(params):
-            prediction = model.reward.apply_fn({"params": params}, rows["observations"], rows["actions"])
+            prediction = model.reward.apply_fn(
+                {"params": params}, rows["observations"], rows["actions"]
+            )
             return jnp.mean((prediction - rows["rewards"]) ** 2)
 
         def mask_loss(params):
@@ -253,20 +279,30 @@ def rm_update(model, batch, utd):
 
 
 def train_state(module, key, *inputs):
-    return TrainState.create(apply_fn=module.apply, params=module.init(key, *inputs)["params"], tx=optax.adam(LEARNING_RATE))
+    return TrainState.create(
+        apply_fn=module.apply,
+        params=module.init(key, *inputs)["params"],
+        tx=optax.adam(LEARNING_RATE),
+    )
 
 
 def main():
     if sys.argv[1:] != ["worker", "scan"]:
-        raise SystemExit("usage: python jax_rlpd_worker.py worker scan  (sizes from UTD, BATCH, WORKLOAD, NUM_MIN_QS)")
+        raise SystemExit(
+            "usage: python jax_rlpd_worker.py worker scan  (sizes from UTD, BATCH, WORKLOAD, NUM_MIN_QS)"
+        )
     utd, batch_size = int(os.environ.get("UTD", 20)), int(os.environ.get("BATCH", 256))
     num_min_qs, workload = int(os.environ.get("NUM_MIN_QS", 1)), os.environ.get("WORKLOAD", "all")
     if not 1 <= num_min_qs <= NUM_QS or batch_size % 2 or workload not in ("all", "update"):
-        raise SystemExit(f"error: NUM_MIN_QS must be 1-{NUM_QS}, BATCH even, WORKLOAD all or update")
+        raise SystemExit(
+            f"error: NUM_MIN_QS must be 1-{NUM_QS}, BATCH even, WORKLOAD all or update"
+        )
     rows = utd * batch_size
     half = rows // 2
 
-    rng = np.random.default_rng(0)  # the synthetic buffer, drawn uniformly with replacement as the torch worker's
+    rng = np.random.default_rng(
+        0
+    )  # the synthetic buffer, drawn uniformly with replacement as the torch worker's
     capacity = 4 * rows
     buffer = {
         "observations": rng.standard_normal((capacity, OBS_DIM), dtype=np.float32),
@@ -284,11 +320,17 @@ def main():
     obs, action = jnp.zeros((1, OBS_DIM)), jnp.zeros((1, ACTION_DIM))
     critic = train_state(CriticEnsemble(NUM_QS), keys[1], obs, action)
     actor, temperature = train_state(Actor(), keys[2], obs), train_state(LogTemperature(), keys[3])
-    learner = Learner(keys[0], actor, critic, critic.params, temperature)  # the target starts equal to the critic
+    learner = Learner(
+        keys[0], actor, critic, critic.params, temperature
+    )  # the target starts equal to the critic
     rnd_net = StateActionNet(HIDDEN, RND_FEATURES)
-    rnd = RND(train_state(rnd_net, keys[4], obs, action), rnd_net.init(keys[5], obs, action)["params"])
+    rnd = RND(
+        train_state(rnd_net, keys[4], obs, action), rnd_net.init(keys[5], obs, action)["params"]
+    )
     rm_net = StateActionNet(HIDDEN)
-    model = RewardModel(train_state(rm_net, keys[6], obs, action), train_state(rm_net, keys[7], obs, action))
+    model = RewardModel(
+        train_state(rm_net, keys[6], obs, action), train_state(rm_net, keys[7], obs, action)
+    )
     state = {"learner": learner, "rnd": rnd, "model": model, "key": jax.random.PRNGKey(1)}
     one_observation = rng.standard_normal((1, OBS_DIM), dtype=np.float32)
 
@@ -317,10 +359,17 @@ def main():
 
     def time_sample():
         actor = state["learner"].actor
-        action, state["key"] = sample_action(actor.apply_fn, actor.params, state["key"], one_observation)
+        action, state["key"] = sample_action(
+            actor.apply_fn, actor.params, state["key"], one_observation
+        )
         np.asarray(action)
 
-    pieces = dict(update=time_update, rnd_reward=time_rnd_reward, rm_mask=time_rm_mask, rm_update=time_rm_update)
+    pieces = dict(
+        update=time_update,
+        rnd_reward=time_rnd_reward,
+        rm_mask=time_rm_mask,
+        rm_update=time_rm_update,
+    )
     pieces.update(rnd_update=time_rnd_update, sample=time_sample)
     if workload == "update":
         pieces = {"update": time_update}

@@ -31,7 +31,16 @@ import numpy as np
 import optax
 from flax.training.train_state import TrainState
 
-SIZES = dict(OBS_DIM=29, ACTION_DIM=8, HORIZON=4, BATCH=256, SKILL_DIM=8, HIDDEN=256, DATASET=1_000_000, EPISODE=1000)
+SIZES = dict(
+    OBS_DIM=29,
+    ACTION_DIM=8,
+    HORIZON=4,
+    BATCH=256,
+    SKILL_DIM=8,
+    HIDDEN=256,
+    DATASET=1_000_000,
+    EPISODE=1000,
+)
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 LEARNING_RATE, KL_COEF = 3e-4, 0.1
 dense_init = nn.initializers.xavier_uniform
@@ -124,7 +133,9 @@ class VAE(nn.Module):
 
 
 def gaussian_log_prob(x, mean, log_std):
-    return jnp.sum(-0.5 * ((x - mean) / jnp.exp(log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi), -1)
+    return jnp.sum(
+        -0.5 * ((x - mean) / jnp.exp(log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi), -1
+    )
 
 
 def gaussian_kl(mean_q, log_std_q, mean_p, log_std_p):
@@ -140,7 +151,9 @@ def update_vae(state, key, observations, actions, skill_dim):
     batch = observations, actions
 
     def loss_fn(params):
-        mean_q, log_std_q, mean_p, log_std_p, mean_a, log_std_a = state.apply_fn({"params": params}, *batch, noise)
+        mean_q, log_std_q, mean_p, log_std_p, mean_a, log_std_a = state.apply_fn(
+            {"params": params}, *batch, noise
+        )
         recon = -gaussian_log_prob(batch[1], mean_a, log_std_a).mean()
         kl = gaussian_kl(mean_q, log_std_q, mean_p, log_std_p).mean()
         return recon + KL_COEF * kl, {"recon_loss": recon, "kl_loss": kl}
@@ -151,28 +164,46 @@ def update_vae(state, key, observations, actions, skill_dim):
 
 def main():
     sizes = {name: int(os.environ.get(name, default)) for name, default in SIZES.items()}
-    obs_dim, action_dim, horizon, batch = sizes["OBS_DIM"], sizes["ACTION_DIM"], sizes["HORIZON"], sizes["BATCH"]
+    obs_dim, action_dim, horizon, batch = (
+        sizes["OBS_DIM"],
+        sizes["ACTION_DIM"],
+        sizes["HORIZON"],
+        sizes["BATCH"],
+    )
     rng = np.random.default_rng(0)  # the same synthetic data as the torch worker
     np.random.seed(0)
     observations = rng.standard_normal((sizes["DATASET"], obs_dim), dtype=np.float32)
-    actions = np.clip(rng.uniform(-1, 1, (sizes["DATASET"], action_dim)).astype(np.float32), -1 + 1e-5, 1 - 1e-5)
+    actions = np.clip(
+        rng.uniform(-1, 1, (sizes["DATASET"], action_dim)).astype(np.float32), -1 + 1e-5, 1 - 1e-5
+    )
     t = np.arange(sizes["DATASET"] - horizon + 1)
     starts = t[t % sizes["EPISODE"] <= sizes["EPISODE"] - horizon]  # segments inside one episode
     offsets = np.arange(horizon)
 
     model = VAE(sizes["HIDDEN"], sizes["SKILL_DIM"], action_dim)
     init_key, key = jax.random.split(jax.random.PRNGKey(0))
-    dummy = jnp.zeros((1, horizon, obs_dim)), jnp.zeros((1, horizon, action_dim)), jnp.zeros((1, sizes["SKILL_DIM"]))
+    dummy = (
+        jnp.zeros((1, horizon, obs_dim)),
+        jnp.zeros((1, horizon, action_dim)),
+        jnp.zeros((1, sizes["SKILL_DIM"])),
+    )
     params = model.init(init_key, *dummy)["params"]
-    state = {"vae": TrainState.create(apply_fn=model.apply, params=params, tx=optax.adam(LEARNING_RATE)), "key": key}
+    state = {
+        "vae": TrainState.create(apply_fn=model.apply, params=params, tx=optax.adam(LEARNING_RATE)),
+        "key": key,
+    }
 
     def sample():
         # as the reference's chunk sampler: numpy's global RNG, without replacement (it permutes all starts each time)
-        index = starts[np.random.choice(len(starts), batch, replace=False)][:, None] + offsets  # [B, H]
+        index = (
+            starts[np.random.choice(len(starts), batch, replace=False)][:, None] + offsets
+        )  # [B, H]
         return observations[index], actions[index]
 
     def vae_step():
-        state["vae"], state["key"], info = update_vae(state["vae"], state["key"], *sample(), sizes["SKILL_DIM"])
+        state["vae"], state["key"], info = update_vae(
+            state["vae"], state["key"], *sample(), sizes["SKILL_DIM"]
+        )
         jax.block_until_ready((state["vae"], info))
 
     pieces = {"vae_step": vae_step, "sample": sample}

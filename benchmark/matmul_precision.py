@@ -58,7 +58,10 @@ def torch_rows(calls):
     explore = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(explore)
     torch.set_num_threads(1)
-    a, b = (np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32) for seed in (0, 1))
+    a, b = (
+        np.random.default_rng(seed).standard_normal((10, 256, 256)).astype(np.float32)
+        for seed in (0, 1)
+    )
     exact = np.einsum("eij,ejk->eik", a.astype(np.float64), b.astype(np.float64))
     x, y = torch.from_numpy(a), torch.from_numpy(b)
     rows, before = [], torch.get_float32_matmul_precision()
@@ -79,22 +82,48 @@ def torch_rows(calls):
 def main(args):
     rows = torch_rows(args.calls)
     if args.jax_python:
-        env = {**os.environ, "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
-        result = subprocess.run([args.jax_python, "-c", JAX_SNIPPET, str(args.calls)], env=env, capture_output=True, text=True)
+        env = {
+            **os.environ,
+            "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+        }
+        result = subprocess.run(
+            [args.jax_python, "-c", JAX_SNIPPET, str(args.calls)],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if result.returncode:
-            raise SystemExit(f"error: the JAX snippet failed: {(result.stderr.strip().splitlines() or ['no output'])[-1]}")
-        version = subprocess.run([args.jax_python, "-c", "import jax; print(jax.__version__)"], capture_output=True, text=True)
+            raise SystemExit(
+                f"error: the JAX snippet failed: {(result.stderr.strip().splitlines() or ['no output'])[-1]}"
+            )
+        version = subprocess.run(
+            [args.jax_python, "-c", "import jax; print(jax.__version__)"],
+            capture_output=True,
+            text=True,
+        )
         for line in result.stdout.split("\n"):
             if line.strip():
                 precision, ms, error = line.split()
-                rows.append((f"jax {version.stdout.strip()}", f'`precision="{precision}"`', float(ms), float(error)))
+                rows.append(
+                    (
+                        f"jax {version.stdout.strip()}",
+                        f'`precision="{precision}"`',
+                        float(ms),
+                        float(error),
+                    )
+                )
     flags = (
         [line for line in open("/proc/cpuinfo").read().split("\n") if line.startswith("flags")][:1]
         if os.path.exists("/proc/cpuinfo")
         else []
     )
-    has = {flag: "yes" if flags and flag in flags[0].split() else "no" for flag in ("amx_bf16", "amx_fp16")}
-    command = "python benchmark/matmul_precision.py" + (" --jax-python JAXVENV/bin/python" if args.jax_python else "")
+    has = {
+        flag: "yes" if flags and flag in flags[0].split() else "no"
+        for flag in ("amx_bf16", "amx_fp16")
+    }
+    command = "python benchmark/matmul_precision.py" + (
+        " --jax-python JAXVENV/bin/python" if args.jax_python else ""
+    )
     lines = [
         "# One critic-ensemble product (10 x [256, 256] @ [256, 256], float32 inputs) at each precision setting, one thread",
         "",
@@ -106,7 +135,10 @@ def main(args):
         "",
         "| library | setting | ms per product | max error |",
         "|-|-|-|-|",
-        *(f"| {library} | {setting} | {ms:.3f} | {error:.1e} |" for library, setting, ms, error in rows),
+        *(
+            f"| {library} | {setting} | {ms:.3f} | {error:.1e} |"
+            for library, setting, ms, error in rows
+        ),
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

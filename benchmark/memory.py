@@ -40,7 +40,9 @@ def make_synthetic_dataset(num_episodes=1000, steps=1000, seed=0):
     rng = np.random.default_rng(seed)
     episodes = []
     for index in range(num_episodes):
-        xy = free[rng.integers(len(free), size=steps + 1)] + rng.uniform(-1.5, 1.5, size=(steps + 1, 2))
+        xy = free[rng.integers(len(free), size=steps + 1)] + rng.uniform(
+            -1.5, 1.5, size=(steps + 1, 2)
+        )
         observations = {
             "achieved_goal": xy,
             "desired_goal": np.repeat(free[:1], steps + 1, 0),
@@ -58,7 +60,10 @@ def make_synthetic_dataset(num_episodes=1000, steps=1000, seed=0):
             )
         )
     spec = gym.make(
-        task.gym_id, maze_map=[list(r) for r in task.maze_map], continuing_task=True, include_cfrc_ext_in_observation=False
+        task.gym_id,
+        maze_map=[list(r) for r in task.maze_map],
+        continuing_task=True,
+        include_cfrc_ext_in_observation=False,
     ).spec
     minari.create_dataset_from_buffers(
         DATASET,

@@ -77,7 +77,9 @@ def median_step_time(step, rounds, steps):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     torch.manual_seed(0)
-    vae = supe.SkillVAE(args.obs_dim, args.action_dim, args.hidden_dim, args.skill_dim, args.horizon)
+    vae = supe.SkillVAE(
+        args.obs_dim, args.action_dim, args.hidden_dim, args.skill_dim, args.horizon
+    )
     vae_optimizer = torch.optim.Adam(vae.parameters(), lr=3e-4)
     observations = torch.randn(args.batch_size, args.horizon, args.obs_dim)
     actions = torch.rand(args.batch_size, args.horizon, args.action_dim) * 2 - 1
@@ -88,7 +90,9 @@ if __name__ == "__main__":
         loss.backward()
         vae_optimizer.step()
 
-    hilp = hilp_offline.HILP(args.obs_dim, args.action_dim, args.hilp_hidden_dim, args.hilp_skill_dim)
+    hilp = hilp_offline.HILP(
+        args.obs_dim, args.action_dim, args.hilp_hidden_dim, args.hilp_skill_dim
+    )
     hilp_optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=3e-4)
     rows = args.hilp_batch_size
     batch = hilp_offline.Batch(torch.randn(rows, args.obs_dim), torch.rand(rows, args.action_dim) * 2 - 1, torch.zeros(rows),
@@ -101,7 +105,10 @@ if __name__ == "__main__":
         hilp_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         with torch.no_grad():
-            for target, online in [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]:
+            for target, online in [
+                (hilp.phi_target, hilp.phi),
+                (hilp.skill_critics_target, hilp.skill_critics),
+            ]:
                 torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), 0.005)
         hilp_optimizer.step()
 

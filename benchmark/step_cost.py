@@ -35,13 +35,20 @@ SKILL_FLAGS = [
     "64",
 ]  # skill quality is beside the point
 FUNCTIONS = ["rlpd_update", "label_offline_batch", "interleave", "update_reward_model", "run_skill"]
-METHODS = {"RND": ["bonus", "error"], "Actor": ["sample"], "ReplayBuffer": ["add", "sample"], "SkillVAE": ["act"]}
+METHODS = {
+    "RND": ["bonus", "error"],
+    "Actor": ["sample"],
+    "ReplayBuffer": ["add", "sample"],
+    "SkillVAE": ["act"],
+}
 SETUP = ["load_dataset", "pretrain_skills", "relabel_segments", "evaluate", "make_env"]
 
 
 @dataclass
 class Args:
-    script: Literal["explore_baseline.py", "supe.py", "online_traj_skill.py"] = "explore_baseline.py"
+    script: Literal["explore_baseline.py", "supe.py", "online_traj_skill.py"] = (
+        "explore_baseline.py"
+    )
     """the method to time"""
     config: Literal["paper", "sweep"] = "paper"
     """paper: 10 critics of 3x256 at UTD 20; sweep: width 64 at UTD 2 (benchmark/antmaze_cpu.sh)"""
@@ -61,7 +68,12 @@ class Timers:
     """Wall time and calls per path of pieces: env.step inside run_skill is another row than env.step itself."""
 
     def __init__(self):
-        self.total, self.calls, self.first, self.stack = defaultdict(float), defaultdict(int), {}, []
+        self.total, self.calls, self.first, self.stack = (
+            defaultdict(float),
+            defaultdict(int),
+            {},
+            [],
+        )
 
     def wrap(self, name, function):
         def timed(*args, **kwargs):
@@ -91,9 +103,27 @@ if __name__ == "__main__":
         raise SystemExit("error: --learning-starts must be in [0, --env-steps)")
     script = REPO / args.script
     flags = ["--env", "antmaze-medium-diverse-v2", "--dataset-id", args.dataset_id, "--ant", "d4rl"]
-    flags += ["--total-timesteps", str(args.env_steps), "--learning-starts", str(args.learning_starts)]
-    flags += ["--rnd-learning-starts", str(args.learning_starts), "--eval-episodes", "1", "--eval-frequency", "1000000"]
-    flags += ["--compile", args.compile, "--exp-name", f"step_cost_{args.config}", *CONFIGS[args.config]]
+    flags += [
+        "--total-timesteps",
+        str(args.env_steps),
+        "--learning-starts",
+        str(args.learning_starts),
+    ]
+    flags += [
+        "--rnd-learning-starts",
+        str(args.learning_starts),
+        "--eval-episodes",
+        "1",
+        "--eval-frequency",
+        "1000000",
+    ]
+    flags += [
+        "--compile",
+        args.compile,
+        "--exp-name",
+        f"step_cost_{args.config}",
+        *CONFIGS[args.config],
+    ]
     if args.script != "online_traj_skill.py":
         flags += ["--rm-learning-starts", str(args.learning_starts)]
     if args.script != "explore_baseline.py":
@@ -109,7 +139,10 @@ if __name__ == "__main__":
     for name in FUNCTIONS + SETUP:
         if name in namespace:
             namespace[name] = timers.wrap(name, namespace[name])
-    tasks, experiment = namespace["tasks"], namespace["experiment"]  # the setup the scripts call through the modules
+    tasks, experiment = (
+        namespace["tasks"],
+        namespace["experiment"],
+    )  # the setup the scripts call through the modules
     tasks.load_dataset = timers.wrap("load_dataset", tasks.load_dataset)
     experiment.evaluate = timers.wrap("evaluate", experiment.evaluate)
     make_env = tasks.make_env
@@ -120,11 +153,20 @@ if __name__ == "__main__":
         ):  # the compiled actor loss calls Actor.sample: a timer would break its graph
             continue
         for method in methods if cls in namespace else ():
-            setattr(namespace[cls], method, timers.wrap(f"{cls}.{method}", getattr(namespace[cls], method)))
-    main = "\n" * source[:split].count("\n") + source[split:]  # the main block at its own line numbers
+            setattr(
+                namespace[cls],
+                method,
+                timers.wrap(f"{cls}.{method}", getattr(namespace[cls], method)),
+            )
+    main = (
+        "\n" * source[:split].count("\n") + source[split:]
+    )  # the main block at its own line numbers
     sys.argv = [str(script), *flags]
     namespace["__name__"] = "__main__"
-    own_main, sys.modules["__main__"] = sys.modules["__main__"], module  # torch.compile resolves globals through it
+    own_main, sys.modules["__main__"] = (
+        sys.modules["__main__"],
+        module,
+    )  # torch.compile resolves globals through it
     start = time.time()
     exec(compile(main, str(script), "exec"), namespace)
     wall = time.time() - start
@@ -136,7 +178,10 @@ if __name__ == "__main__":
     timers.calls[("rlpd_update",)] -= 1
     setup = sum(timers.total[(name,)] for name in SETUP) + first_update
     loop = wall - setup
-    top = sorted((key for key in timers.total if len(key) == 1 and key[0] not in SETUP), key=lambda k: -timers.total[k])
+    top = sorted(
+        (key for key in timers.total if len(key) == 1 and key[0] not in SETUP),
+        key=lambda k: -timers.total[k],
+    )
     rest = loop - sum(timers.total[key] for key in top)
     per_step = 1e3 / args.env_steps
     lines = [
@@ -155,7 +200,9 @@ if __name__ == "__main__":
     def row(key):
         share = timers.total[key] / loop
         name = "of which " * (len(key) > 1) + "&nbsp;&nbsp;" * (len(key) - 2) + f"`{key[-1]}`"
-        lines.append(f"| {name} | {timers.calls[key]} | {timers.total[key] * per_step:.2f} | {share:.1%} |")
+        lines.append(
+            f"| {name} | {timers.calls[key]} | {timers.total[key] * per_step:.2f} | {share:.1%} |"
+        )
         children = [c for c in timers.total if len(c) == len(key) + 1 and c[:-1] == key]
         for child in sorted(children, key=lambda c: -timers.total[c]):
             row(child)
@@ -165,9 +212,13 @@ if __name__ == "__main__":
     lines.append(f"| the rest of the loop | | {rest * per_step:.2f} | {rest / loop:.1%} |")
     lines += ["", "| setup and evaluation (not per step) | calls | s |", "|-|-|-|"]
     lines += [
-        f"| `{name}` | {timers.calls[(name,)]} | {timers.total[(name,)]:.1f} |" for name in SETUP if (name,) in timers.calls
+        f"| `{name}` | {timers.calls[(name,)]} | {timers.total[(name,)]:.1f} |"
+        for name in SETUP
+        if (name,) in timers.calls
     ]
-    lines.append(f"| the first `rlpd_update` (with --compile: the compilation) | 1 | {first_update:.1f} |")
+    lines.append(
+        f"| the first `rlpd_update` (with --compile: the compilation) | 1 | {first_update:.1f} |"
+    )
     out = Path(f"{REPO / args.out}_{script.stem}_{args.config}.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

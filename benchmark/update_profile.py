@@ -65,7 +65,9 @@ def main(args):
         for _ in range(args.calls):
             explore_baseline.rlpd_update(agent, optimizers, buffer.sample(rows), settings, loss_fns)
         seconds = (time.perf_counter() - start) / args.calls
-    events = sorted(profiler.key_averages(), key=lambda event: event.self_cpu_time_total, reverse=True)
+    events = sorted(
+        profiler.key_averages(), key=lambda event: event.self_cpu_time_total, reverse=True
+    )
     total = sum(event.self_cpu_time_total for event in events)
     lines = [
         f"# One update call, profiled ({'compiled' if args.compile == 'yes' else 'eager'}, UTD {args.utd})",

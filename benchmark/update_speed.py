@@ -57,8 +57,18 @@ class Settings:
     """The update's hyperparameters (AntMaze: one random target critic, no entropy backup)."""
 
     def __init__(self, args):
-        self.batch_size, self.utd_ratio, self.num_qs, self.num_min_qs = args.batch_size, args.utd_ratio, args.num_qs, 1
-        self.gamma, self.tau, self.backup_entropy, self.target_entropy = 0.99, 0.005, False, -args.action_dim / 2
+        self.batch_size, self.utd_ratio, self.num_qs, self.num_min_qs = (
+            args.batch_size,
+            args.utd_ratio,
+            args.num_qs,
+            1,
+        )
+        self.gamma, self.tau, self.backup_entropy, self.target_entropy = (
+            0.99,
+            0.005,
+            False,
+            -args.action_dim / 2,
+        )
         self.policy_lr = self.q_lr = self.alpha_lr = 3e-4
 
 
@@ -75,7 +85,10 @@ class LoopCritic(nn.Module):
                 norm = nn.LayerNorm(linear.weight.shape[2], eps=1e-6)
                 with torch.no_grad():
                     dense.weight.copy_(linear.weight[e].T), dense.bias.copy_(linear.bias[e, 0])
-                    norm.weight.copy_(net.norm_scales[i][e, 0]), norm.bias.copy_(net.norm_biases[i][e, 0])
+                    (
+                        norm.weight.copy_(net.norm_scales[i][e, 0]),
+                        norm.bias.copy_(net.norm_biases[i][e, 0]),
+                    )
                 layers += [dense, norm, nn.ReLU()]
             head = nn.Linear(*net.out.weight.shape[1:])
             with torch.no_grad():
@@ -120,28 +133,52 @@ if __name__ == "__main__":
     batches = [random_batch(rows, args.obs_dim, args.action_dim) for _ in range(4)]
 
     agent = explore.RLPDAgent(args.obs_dim, args.action_dim, args.hidden_dim, args.num_qs, 0.05)
-    variants = {"batched (eager)": (agent, agent.make_optimizers(settings), explore.compile_loss_fns("no", 0))}
+    variants = {
+        "batched (eager)": (
+            agent,
+            agent.make_optimizers(settings),
+            explore.compile_loss_fns("no", 0),
+        )
+    }
     loop, loop_optimizers = loop_agent_from(agent)
-    variants["loop of 10 modules (eager, default Adam)"] = (loop, loop_optimizers, explore.compile_loss_fns("no", 0))
+    variants["loop of 10 modules (eager, default Adam)"] = (
+        loop,
+        loop_optimizers,
+        explore.compile_loss_fns("no", 0),
+    )
     if args.compile:
         compiled = copy.deepcopy(agent)
-        variants["batched + --compile"] = (compiled, compiled.make_optimizers(settings), explore.compile_loss_fns("yes", 0))
+        variants["batched + --compile"] = (
+            compiled,
+            compiled.make_optimizers(settings),
+            explore.compile_loss_fns("yes", 0),
+        )
 
     reward_model = explore.RewardModel(args.obs_dim, args.action_dim, args.hidden_dim)
     rm_optimizer = torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True)
     rnd = explore.RND(args.obs_dim, args.action_dim, args.hidden_dim, 2.0)
     half = rows // 2
 
-    def extras(batch):  # the rest of one ExPLORe update step: bonuses, offline labels, reward-model update
-        offline, online = explore.Batch(*(x[:half] for x in batch)), explore.Batch(*(x[half:] for x in batch))
+    def extras(
+        batch,
+    ):  # the rest of one ExPLORe update step: bonuses, offline labels, reward-model update
+        offline, online = (
+            explore.Batch(*(x[:half] for x in batch)),
+            explore.Batch(*(x[half:] for x in batch)),
+        )
         explore.label_offline_batch(offline, "min", -1.0, reward_model, rnd, True)
         rnd.bonus(online.observations, online.actions)
         explore.update_reward_model(reward_model, rm_optimizer, online, args.utd_ratio)
 
     def reward_model_update(batch):
-        explore.update_reward_model(reward_model, rm_optimizer, explore.Batch(*(x[half:] for x in batch)), args.utd_ratio)
+        explore.update_reward_model(
+            reward_model, rm_optimizer, explore.Batch(*(x[half:] for x in batch)), args.utd_ratio
+        )
 
-    timed = {name: (lambda b, v=v: explore.rlpd_update(v[0], v[1], b, settings, v[2])) for name, v in variants.items()}
+    timed = {
+        name: (lambda b, v=v: explore.rlpd_update(v[0], v[1], b, settings, v[2]))
+        for name, v in variants.items()
+    }
     timed["extras: RND bonus x2 + offline labels + RM update"] = extras
     timed["RM update alone (20 slices of 128)"] = reward_model_update
 
@@ -204,7 +241,10 @@ if __name__ == "__main__":
         )
     rm_share = statistics.median(rm / own for rm, own in zip(times[names[-1]], times[batched_name]))
     result["rm_update_share_of_update_call"] = rm_share
-    lines += ["", f"Reward-model update / batched eager update call (median of per-round ratios): {rm_share:.1%}."]
+    lines += [
+        "",
+        f"Reward-model update / batched eager update call (median of per-round ratios): {rm_share:.1%}.",
+    ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + ".md").write_text("\n".join(lines) + "\n")
     Path(args.out + ".json").write_text(json.dumps(result, indent=2) + "\n")

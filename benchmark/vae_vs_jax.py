@@ -90,20 +90,31 @@ def torch_worker(args):
     supe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(supe)
     settings = supe.Args(
-        skill_dim=args.skill_dim, skill_horizon=args.horizon, vae_hidden_dim=args.hidden_dim, vae_batch_size=args.batch_size
+        skill_dim=args.skill_dim,
+        skill_horizon=args.horizon,
+        vae_hidden_dim=args.hidden_dim,
+        vae_batch_size=args.batch_size,
     )
     data_observations, data_actions, episode_ends = synthetic_data(args)
     starts = torch.as_tensor(supe.segment_starts(episode_ends, settings.skill_horizon))
     torch.manual_seed(0)
     device = torch.device("cpu")
-    vae = supe.SkillVAE(args.obs_dim, args.action_dim, settings.vae_hidden_dim, settings.skill_dim, settings.skill_horizon)
+    vae = supe.SkillVAE(
+        args.obs_dim,
+        args.action_dim,
+        settings.vae_hidden_dim,
+        settings.skill_dim,
+        settings.skill_horizon,
+    )
     optimizer = torch.optim.Adam(vae.parameters(), lr=settings.vae_lr)  # as pretrain_skills
     observations = torch.as_tensor(data_observations)
     actions = torch.as_tensor(np.clip(data_actions, -1 + 1e-5, 1 - 1e-5))
     offsets = torch.arange(settings.skill_horizon)
 
     def sample():
-        index = starts[supe.draw_distinct(len(starts), settings.vae_batch_size)][:, None] + offsets  # [batch, H]
+        index = (
+            starts[supe.draw_distinct(len(starts), settings.vae_batch_size)][:, None] + offsets
+        )  # [batch, H]
         return observations[index].to(device), actions[index].to(device)
 
     def vae_step():
@@ -135,15 +146,53 @@ def campaign(args):
     pin = ["taskset", "-c", cores]
     threads = str(args.threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
-    xla = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if args.threads == 1 else ""
-    sizes = dict(OBS_DIM=args.obs_dim, ACTION_DIM=args.action_dim, HORIZON=args.horizon, BATCH=args.batch_size)
-    sizes.update(SKILL_DIM=args.skill_dim, HIDDEN=args.hidden_dim, DATASET=args.dataset_size, EPISODE=EPISODE)
+    xla = (
+        "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        if args.threads == 1
+        else ""
+    )
+    sizes = dict(
+        OBS_DIM=args.obs_dim,
+        ACTION_DIM=args.action_dim,
+        HORIZON=args.horizon,
+        BATCH=args.batch_size,
+    )
+    sizes.update(
+        SKILL_DIM=args.skill_dim, HIDDEN=args.hidden_dim, DATASET=args.dataset_size, EPISODE=EPISODE
+    )
     jax_env = {**env, **{name: str(value) for name, value in sizes.items()}, "XLA_FLAGS": xla}
-    own = [*pin, sys.executable, __file__, "--role", "worker", "--threads", threads, "--batch-size", str(args.batch_size)]
-    own += ["--horizon", str(args.horizon), "--skill-dim", str(args.skill_dim), "--hidden-dim", str(args.hidden_dim)]
-    own += ["--obs-dim", str(args.obs_dim), "--action-dim", str(args.action_dim), "--dataset-size", str(args.dataset_size)]
+    own = [
+        *pin,
+        sys.executable,
+        __file__,
+        "--role",
+        "worker",
+        "--threads",
+        threads,
+        "--batch-size",
+        str(args.batch_size),
+    ]
+    own += [
+        "--horizon",
+        str(args.horizon),
+        "--skill-dim",
+        str(args.skill_dim),
+        "--hidden-dim",
+        str(args.hidden_dim),
+    ]
+    own += [
+        "--obs-dim",
+        str(args.obs_dim),
+        "--action-dim",
+        str(args.action_dim),
+        "--dataset-size",
+        str(args.dataset_size),
+    ]
     workers = []
-    for name, command, worker_env in (("JAX", [*pin, args.jax_python, args.jax_worker], jax_env), ("torch", own, env)):
+    for name, command, worker_env in (
+        ("JAX", [*pin, args.jax_python, args.jax_worker], jax_env),
+        ("torch", own, env),
+    ):
         started = time.time()
         workers.append(Worker(name, command, worker_env))
         print(f"the {name} worker is ready after {time.time() - started:.0f} s", flush=True)
@@ -154,7 +203,9 @@ def campaign(args):
             n = args.calls if piece == "vae_step" else 10 * args.calls
             for worker in workers[shift:] + workers[:shift]:
                 blocks[(worker.name, piece)].append(statistics.median(worker.time(piece, n)))
-        step_ms = ", ".join(f"{w.name} {blocks[(w.name, 'vae_step')][-1] * 1e3:.0f} ms" for w in workers)
+        step_ms = ", ".join(
+            f"{w.name} {blocks[(w.name, 'vae_step')][-1] * 1e3:.0f} ms" for w in workers
+        )
         print(f"round {round_index + 1}/{args.rounds}: vae_step {step_ms}", flush=True)
     for worker in workers:
         worker.close()
@@ -186,7 +237,9 @@ def driver(args):
         arg if not arg.startswith("/") else "..." + arg[arg.rfind("/") :] for arg in sys.argv[1:]
     )
     cells = {(row["piece"], row["worker"]): row for row in rows}
-    step_hours = {name: cells[("vae_step", name)]["median_ms"] * 1e3 / 3600 for name in ("JAX", "torch")}
+    step_hours = {
+        name: cells[("vae_step", name)]["median_ms"] * 1e3 / 3600 for name in ("JAX", "torch")
+    }
     lines = [
         f"# supe.py's skill-VAE pretraining step against the official `update_vae`'s structure in JAX, {args.threads} "
         "thread(s) each",
@@ -212,7 +265,9 @@ def driver(args):
         )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + ".md").write_text("\n".join(lines) + "\n")
-    Path(args.out + ".json").write_text(json.dumps({"command": command, "threads": args.threads, "rows": rows}, indent=1))
+    Path(args.out + ".json").write_text(
+        json.dumps({"command": command, "threads": args.threads, "rows": rows}, indent=1)
+    )
     print("\n".join(lines))
 
 

@@ -89,13 +89,17 @@ def torch_worker(args):
     explore = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(explore)
     obs_dim, action_dim, hidden_dim, num_qs = 29, 8, 256, 10  # AntMaze, the paper's networks
-    settings = explore.Args(batch_size=args.batch_size, utd_ratio=args.utd_ratio, num_qs=num_qs, num_min_qs=1)
+    settings = explore.Args(
+        batch_size=args.batch_size, utd_ratio=args.utd_ratio, num_qs=num_qs, num_min_qs=1
+    )
     settings.target_entropy = -action_dim / 2
     torch.manual_seed(0)
     agent = explore.RLPDAgent(obs_dim, action_dim, hidden_dim, num_qs, 0.05)
     optimizers = agent.make_optimizers(settings)
     loss_fns = explore.compile_loss_fns("yes" if args.variant.startswith("compile") else "no", 0)
-    explore.set_matmul_precision("bf16" if args.variant.endswith("-bf16") else "tf32", torch.device("cpu"))
+    explore.set_matmul_precision(
+        "bf16" if args.variant.endswith("-bf16") else "tf32", torch.device("cpu")
+    )
     rnd = explore.RND(obs_dim, action_dim, hidden_dim, 2.0)
     rnd_optimizer = torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True)
     reward_model = explore.RewardModel(obs_dim, action_dim, hidden_dim)
@@ -121,7 +125,9 @@ def torch_worker(args):
 
     def rm_mask():
         batch = buffer.sample(half)
-        reward_model.mask(batch.observations, batch.actions)  # the default `min` label needs the mask only
+        reward_model.mask(
+            batch.observations, batch.actions
+        )  # the default `min` label needs the mask only
 
     def rm_update():
         explore.update_reward_model(reward_model, rm_optimizer, buffer.sample(half), args.utd_ratio)
@@ -137,7 +143,13 @@ def torch_worker(args):
         with torch.no_grad():
             agent.actor.sample(one_obs)[0][0].numpy()
 
-    pieces = dict(update=update, rnd_reward=rnd_reward, rm_mask=rm_mask, rm_update=rm_update, rnd_update=rnd_update)
+    pieces = dict(
+        update=update,
+        rnd_reward=rnd_reward,
+        rm_mask=rm_mask,
+        rm_update=rm_update,
+        rnd_update=rnd_update,
+    )
     pieces["sample"] = sample
     for piece in pieces.values():
         for _ in range(3):
@@ -158,11 +170,15 @@ def torch_worker(args):
 class Worker:
     def __init__(self, name, command, env):
         self.name = name
-        self.process = subprocess.Popen(command, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.process = subprocess.Popen(
+            command, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
         while True:  # skip anything printed before the ready line
             line = self.process.stdout.readline()
             if not line:
-                raise SystemExit(f"error: the {name} worker exited before it was ready ({' '.join(command)})")
+                raise SystemExit(
+                    f"error: the {name} worker exited before it was ready ({' '.join(command)})"
+                )
             if line.startswith("{") and json.loads(line).get("ready"):
                 break
 
@@ -183,17 +199,40 @@ def campaign(args, utd):
     pin = ["taskset", "-c", cores]
     threads = str(args.threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
-    xla = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if args.threads == 1 else ""
-    jax_env = {**env, "UTD": str(utd), "BATCH": str(args.batch_size), "WORKLOAD": "all", "XLA_FLAGS": xla}
+    xla = (
+        "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        if args.threads == 1
+        else ""
+    )
+    jax_env = {
+        **env,
+        "UTD": str(utd),
+        "BATCH": str(args.batch_size),
+        "WORKLOAD": "all",
+        "XLA_FLAGS": xla,
+    }
     started = time.time()
     workers = [Worker("JAX", [*pin, args.jax_python, args.jax_worker, "worker", "scan"], jax_env)]
     print(f"UTD {utd}: the JAX worker is ready after {time.time() - started:.0f} s", flush=True)
     for variant in args.variants:
         started = time.time()
-        own = [*pin, sys.executable, __file__, "--role", "worker", "--variant", variant, "--utd-ratio", str(utd)]
+        own = [
+            *pin,
+            sys.executable,
+            __file__,
+            "--role",
+            "worker",
+            "--variant",
+            variant,
+            "--utd-ratio",
+            str(utd),
+        ]
         own += ["--threads", threads, "--batch-size", str(args.batch_size)]
         workers.append(Worker(f"torch {variant}", own, env))
-        print(f"UTD {utd}: the torch {variant} worker is ready after {time.time() - started:.0f} s", flush=True)
+        print(
+            f"UTD {utd}: the torch {variant} worker is ready after {time.time() - started:.0f} s",
+            flush=True,
+        )
     blocks = {(worker.name, piece): [] for worker in workers for piece in PIECES}
     for round_index in range(args.rounds):
         shift = round_index % len(workers)
@@ -201,14 +240,23 @@ def campaign(args, utd):
             n = args.calls if piece == "update" else 10 * args.calls
             for worker in workers[shift:] + workers[:shift]:
                 blocks[(worker.name, piece)].append(statistics.median(worker.time(piece, n)))
-        update_ms = ", ".join(f"{w.name} {blocks[(w.name, 'update')][-1] * 1e3:.0f} ms" for w in workers)
+        update_ms = ", ".join(
+            f"{w.name} {blocks[(w.name, 'update')][-1] * 1e3:.0f} ms" for w in workers
+        )
         print(f"UTD {utd} round {round_index + 1}/{args.rounds}: update {update_ms}", flush=True)
     for worker in workers:
         worker.close()
-    for worker in workers:  # one ExPLORe env step does each piece once: its cost is their sum, round by round
+    for worker in (
+        workers
+    ):  # one ExPLORe env step does each piece once: its cost is their sum, round by round
         rounds = range(args.rounds)
-        blocks[(worker.name, STEP)] = [sum(blocks[(worker.name, piece)][r] for piece in PIECES) for r in rounds]
-        weighted = [sum(n * blocks[(worker.name, piece)][r] for piece, n in SUPE_COUNTS.items()) for r in rounds]
+        blocks[(worker.name, STEP)] = [
+            sum(blocks[(worker.name, piece)][r] for piece in PIECES) for r in rounds
+        ]
+        weighted = [
+            sum(n * blocks[(worker.name, piece)][r] for piece, n in SUPE_COUNTS.items())
+            for r in rounds
+        ]
         blocks[(worker.name, SUPE_STEP)] = weighted
     rows = []
     for piece in PIECES + [STEP, SUPE_STEP]:
@@ -247,12 +295,16 @@ def driver(args):
         f"batch {args.batch_size}, one random target critic; {args.rounds - 1} timed rounds, the first dropped. "
         "Ratio: torch time over JAX time, the median of the per-round ratios [min-max]; below 1 is faster than JAX.",
         "",
-        "| UTD | piece | JAX ms | " + " | ".join(f"torch {v} ms | ratio" for v in args.variants) + " |",
+        "| UTD | piece | JAX ms | "
+        + " | ".join(f"torch {v} ms | ratio" for v in args.variants)
+        + " |",
         "|-|-|-|" + "-|-|" * len(args.variants),
     ]
     for utd in args.utd:
         for piece in PIECES + [STEP, SUPE_STEP]:
-            cells = {row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece}
+            cells = {
+                row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece
+            }
             own = " | ".join(
                 f"{cells[f'torch {v}']['median_ms']:.2f} | {cells[f'torch {v}']['ratio']:.2f} "
                 f"[{cells[f'torch {v}']['low']:.2f}-{cells[f'torch {v}']['high']:.2f}]"
@@ -261,7 +313,9 @@ def driver(args):
             lines.append(f"| {utd} | {piece} | {cells['JAX']['median_ms']:.2f} | {own} |")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + ".md").write_text("\n".join(lines) + "\n")
-    Path(args.out + ".json").write_text(json.dumps({"command": command, "threads": args.threads, "rows": rows}, indent=1))
+    Path(args.out + ".json").write_text(
+        json.dumps({"command": command, "threads": args.threads, "rows": rows}, indent=1)
+    )
     print("\n".join(lines))
 
 

@@ -97,15 +97,24 @@ def datasets(tmp_path_factory):
 def build_datasets(root):
     Path(root).mkdir(parents=True, exist_ok=True)
     os.environ["MINARI_DATASETS_PATH"] = str(root)
-    antmaze = make_minari_dataset("test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20)  # 2000 steps
-    make_minari_dataset("test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10)  # 3000 steps
+    antmaze = make_minari_dataset(
+        "test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20
+    )  # 2000 steps
+    make_minari_dataset(
+        "test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10
+    )  # 3000 steps
     hdf5_path = root / "antmaze-tiny-d4rl.hdf5"
     with h5py.File(hdf5_path, "w") as file:
-        columns = {key: [] for key in ("observations", "actions", "rewards", "terminals", "timeouts")}
+        columns = {
+            key: [] for key in ("observations", "actions", "rewards", "terminals", "timeouts")
+        }
         for episode in antmaze.iterate_episodes():
             obs = tasks.flatten_observation("antmaze", episode.observations)
             columns["observations"].append(obs[:-1]), columns["actions"].append(episode.actions)
-            columns["rewards"].append(episode.rewards), columns["terminals"].append(episode.terminations)
+            (
+                columns["rewards"].append(episode.rewards),
+                columns["terminals"].append(episode.terminations),
+            )
             columns["timeouts"].append(episode.truncations)
         for key, value in columns.items():
             file.create_dataset(key, data=np.concatenate(value))
@@ -161,12 +170,18 @@ def read_scalars(run_dir):
             accumulator = EventAccumulator(str(folder), size_guidance={"scalars": 0})
             accumulator.Reload()
             scalars.update(
-                {tag: [(e.step, e.value) for e in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+                {
+                    tag: [(e.step, e.value) for e in accumulator.Scalars(tag)]
+                    for tag in accumulator.Tags()["scalars"]
+                }
             )
     return scalars
 
 
-TIMING_TAGS = ("charts/SPS", "offline/step_time")  # wall-clock measurements: the only scalars a resume may change
+TIMING_TAGS = (
+    "charts/SPS",
+    "offline/step_time",
+)  # wall-clock measurements: the only scalars a resume may change
 
 
 def resume_in_place(script, args, full_dir, cwd):
@@ -187,7 +202,9 @@ def check_resume_at_an_episode_end(script, args, tmp_path):
     run_script(script, *args, cwd=tmp_path / "full")
     full_dir = only_run(tmp_path / "full")
     full = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
-    assert all(200 in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return"))
+    assert all(
+        200 in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return")
+    )
     assert resume_in_place(script, args, full_dir, tmp_path / "resumed") == full
 
 

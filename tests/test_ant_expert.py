@@ -18,7 +18,9 @@ TINY = ["--total-timesteps", 900, "--learning-starts", 256, "--checkpoint-freque
 
 
 def train(out_dir, *extra, cwd, check=True):
-    return run_script("tools/train_ant_expert.py", "--out-dir", out_dir, *TINY, *extra, cwd=cwd, check=check)
+    return run_script(
+        "tools/train_ant_expert.py", "--out-dir", out_dir, *TINY, *extra, cwd=cwd, check=check
+    )
 
 
 def test_a_killed_training_resumes_to_the_same_actor(tmp_path):
@@ -27,7 +29,11 @@ def test_a_killed_training_resumes_to_the_same_actor(tmp_path):
                                 *map(str, TINY)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
     deadline = time.time() + 300
-    while not (tmp_path / "killed" / "checkpoint.pt").exists() and time.time() < deadline and process.poll() is None:
+    while (
+        not (tmp_path / "killed" / "checkpoint.pt").exists()
+        and time.time() < deadline
+        and process.poll() is None
+    ):
         time.sleep(0.05)
     assert process.poll() is None, "the training ended before it could be killed"
     process.send_signal(signal.SIGKILL)
@@ -37,15 +43,30 @@ def test_a_killed_training_resumes_to_the_same_actor(tmp_path):
     assert "resumed from" in result.stdout
     full = torch.load(tmp_path / "full" / "actor.pt")["actor"]
     resumed = torch.load(tmp_path / "killed" / "actor.pt")["actor"]
-    assert full.keys() == resumed.keys() and all(torch.equal(full[key], resumed[key]) for key in full)
+    assert full.keys() == resumed.keys() and all(
+        torch.equal(full[key], resumed[key]) for key in full
+    )
 
 
 def test_training_refuses_to_clobber_or_resume_another_setting(tmp_path):
     train(tmp_path / "run", "--total-timesteps", 400, cwd=tmp_path)
     again = train(tmp_path / "run", "--total-timesteps", 400, cwd=tmp_path, check=False)
     assert again.returncode == 2 and "pass --resume" in again.stderr
-    other = train(tmp_path / "run", "--total-timesteps", 400, "--hidden-dim", 64, "--resume", cwd=tmp_path, check=False)
-    assert other.returncode == 2 and "--hidden-dim 32, not 64" in other.stderr and "Traceback" not in other.stderr
+    other = train(
+        tmp_path / "run",
+        "--total-timesteps",
+        400,
+        "--hidden-dim",
+        64,
+        "--resume",
+        cwd=tmp_path,
+        check=False,
+    )
+    assert (
+        other.returncode == 2
+        and "--hidden-dim 32, not 64" in other.stderr
+        and "Traceback" not in other.stderr
+    )
     bad = train(tmp_path / "new", "--gamma", 1.5, cwd=tmp_path, check=False)
     assert bad.returncode == 2 and "--gamma 1.5" in bad.stderr and not (tmp_path / "new").exists()
 
@@ -54,14 +75,18 @@ def test_the_directional_reward_is_the_displacement_along_the_command():
     trainer = import_script("tools/train_ant_expert")
     env = trainer.make_ant(episode_length=50, direction_interval=10, seed=0)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (29,) and np.isclose(np.linalg.norm(obs[-2:]), 1.0)  # body state (27) ++ unit direction
+    assert obs.shape == (29,) and np.isclose(
+        np.linalg.norm(obs[-2:]), 1.0
+    )  # body state (27) ++ unit direction
     directions = [obs[-2:]]
     for _ in range(30):
         xy = env.unwrapped.data.qpos[:2].copy()
         obs, reward, *_ = env.step(env.action_space.sample())
         assert np.isclose(reward, (env.unwrapped.data.qpos[:2] - xy) @ directions[-1])
         directions.append(obs[-2:])
-    assert len({tuple(np.round(d, 6)) for d in directions}) == 4  # resampled every 10 steps: 3 new directions
+    assert (
+        len({tuple(np.round(d, 6)) for d in directions}) == 4
+    )  # resampled every 10 steps: 3 new directions
 
 
 def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(datasets, tmp_path):
@@ -81,7 +106,9 @@ def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(da
     episode = next(minari.load_dataset("test/antmaze/tiny-ant-v0").iterate_episodes())
     goals, success = episode.infos["goal"], episode.infos["success"]
     reached = np.linalg.norm(episode.observations[1:, :2] - goals[:-1], axis=-1) <= 0.5
-    np.testing.assert_array_equal(success[1:], reached)  # success[t + 1]: action t reached the goal in force
+    np.testing.assert_array_equal(
+        success[1:], reached
+    )  # success[t + 1]: action t reached the goal in force
     np.testing.assert_array_equal(episode.rewards, reached.astype(float))
     missing = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--expert", tmp_path / "none.pt",
                          cwd=tmp_path, check=False)  # fmt: skip
@@ -101,16 +128,22 @@ def test_play_data_draws_its_goals_from_four_cells_and_diverse_data_from_all(dat
         dataset_id = f"test/antmaze/{goals}-v0"
         run_script("tools/make_maze_dataset.py", "--env", "antmaze-medium-diverse-v2", "--goals", goals, "--expert", expert,
                    "--num-steps", 600, "--episode-length", 20, "--dataset-id", dataset_id, cwd=tmp_path)  # fmt: skip
-        episode_goals = [e.infos["goal"][0] for e in minari.load_dataset(dataset_id).iterate_episodes()]
+        episode_goals = [
+            e.infos["goal"][0] for e in minari.load_dataset(dataset_id).iterate_episodes()
+        ]
         cells[goals] = set(zip(*tasks.maze_cell_of(task, np.array(episode_goals))))
-        assert all(task.maze_map[row][col] != 1 for row, col in cells[goals])  # goals lie in free cells
+        assert all(
+            task.maze_map[row][col] != 1 for row, col in cells[goals]
+        )  # goals lie in free cells
     assert len(cells["play"]) <= 4 and len(cells["diverse"]) > 8
 
 
 def test_a_flip_ends_a_training_episode_as_a_failure_but_not_an_evaluation():
     trainer = import_script("tools/train_ant_expert")
     for end_when_flipped in (True, False):
-        env = trainer.make_ant(episode_length=50, direction_interval=10, seed=0, end_when_flipped=end_when_flipped)
+        env = trainer.make_ant(
+            episode_length=50, direction_interval=10, seed=0, end_when_flipped=end_when_flipped
+        )
         env.reset(seed=0)
         unwrapped = env.unwrapped
         qpos = unwrapped.data.qpos.copy()
@@ -127,7 +160,9 @@ def test_the_expert_check_reports_the_generators_own_episodes(tmp_path):
     expert = tmp_path / "actor.pt"
     trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
     out = tmp_path / "check.md"
-    run_script("tools/check_ant_expert.py", "--expert", expert, "--episodes", 1, "--out", out, cwd=tmp_path)
+    run_script(
+        "tools/check_ant_expert.py", "--expert", expert, "--episodes", 1, "--out", out, cwd=tmp_path
+    )
     rows = out.read_text().splitlines()[4:]
     assert [row.split(" | ")[1] for row in rows] == ["0.0"] * 3 + ["0.2"] * 3
     assert all("free cells visited" in row and "flipped" in row for row in rows if "maze" in row)
@@ -143,15 +178,23 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
     for _ in range(60):
         xy = unwrapped.data.qpos[:2].copy()
         towards = planner.waypoint(xy, unwrapped.goal) - xy
-        np.testing.assert_allclose(obs[-2:], towards / np.linalg.norm(towards), atol=1e-5)  # the generator's command
-        np.testing.assert_allclose(obs[:-2], np.concatenate([unwrapped.data.qpos[2:], unwrapped.data.qvel]))
+        np.testing.assert_allclose(
+            obs[-2:], towards / np.linalg.norm(towards), atol=1e-5
+        )  # the generator's command
+        np.testing.assert_allclose(
+            obs[:-2], np.concatenate([unwrapped.data.qpos[2:], unwrapped.data.qvel])
+        )
         obs, reward, terminated, _, info = env.step(env.action_space.sample())
-        assert np.isclose(reward, (unwrapped.data.qpos[:2] - xy) @ (towards / np.linalg.norm(towards)), atol=1e-6)
+        assert np.isclose(
+            reward, (unwrapped.data.qpos[:2] - xy) @ (towards / np.linalg.norm(towards)), atol=1e-6
+        )
         assert terminated == info["fell"]
         if info["success"]:
             assert tuple(unwrapped.goal) not in goals  # a new goal once the torso is within 0.5 m
         goals.add(tuple(unwrapped.goal))
-    unwrapped.goal = unwrapped.data.qpos[:2].copy()  # put the goal under the ant: the next step reaches it
+    unwrapped.goal = unwrapped.data.qpos[
+        :2
+    ].copy()  # put the goal under the ant: the next step reaches it
     _, _, _, _, info = env.step(np.zeros(8))
     assert info["success"] and np.linalg.norm(unwrapped.goal - unwrapped.data.qpos[:2]) > 0.5
 
@@ -172,12 +215,22 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
     assert "fine-tuning the networks of" in tuned.stdout
     actor = torch.load(tmp_path / "tuned" / "actor.pt")
     assert "medium maze" in actor["env"]
-    assert any(not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"])  # it trained
+    assert any(
+        not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"]
+    )  # it trained
     # from there: 44 Adam steps at lr 1e-4 move a weight by well under 0.05, seed 1's own initialisation lies far off
     assert all((actor["actor"][k] - base[f"actor.{k}"]).abs().max() < 0.05 for k in actor["actor"])
     wrong = train(tmp_path / "wrong", "--hidden-dim", 64, "--init-from", tmp_path / "base" / "checkpoint.pt", cwd=tmp_path,
                   check=False)  # fmt: skip
     assert wrong.returncode == 2 and "--hidden-dim 32, not 64" in wrong.stderr
-    actor_file = train(tmp_path / "wrong2", "--init-from", tmp_path / "tuned" / "actor.pt", cwd=tmp_path, check=False)
+    actor_file = train(
+        tmp_path / "wrong2",
+        "--init-from",
+        tmp_path / "tuned" / "actor.pt",
+        cwd=tmp_path,
+        check=False,
+    )
     assert actor_file.returncode == 2 and "pass its checkpoint.pt" in actor_file.stderr
-    assert not (tmp_path / "wrong").exists() and not (tmp_path / "wrong2").exists()  # refused before any folder is made
+    assert (
+        not (tmp_path / "wrong").exists() and not (tmp_path / "wrong2").exists()
+    )  # refused before any folder is made

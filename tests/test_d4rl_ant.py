@@ -21,11 +21,19 @@ def test_physics_is_the_d4rl_ant():
     model = env.unwrapped.model
     assert model.opt.timestep == 0.02 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert env.unwrapped.frame_skip == 5 and env.unwrapped.dt == pytest.approx(0.1)
-    np.testing.assert_array_equal(model.actuator_gear[:, 0], np.full(8, 30.0))  # D4RL: ctrlrange +-30, gear 1
+    np.testing.assert_array_equal(
+        model.actuator_gear[:, 0], np.full(8, 30.0)
+    )  # D4RL: ctrlrange +-30, gear 1
     np.testing.assert_array_equal(model.actuator_ctrlrange, np.tile([-1.0, 1.0], (8, 1)))
-    ant_geoms = [i for i in range(model.ngeom) if model.geom_bodyid[i] > 0]  # the ant's own geoms (not floor, walls)
-    np.testing.assert_allclose(model.geom_solref[ant_geoms], np.tile([0.02, 1.0], (len(ant_geoms), 1)))
-    np.testing.assert_allclose(model.geom_solimp[ant_geoms, :3], np.tile([0.8, 0.8, 0.01], (len(ant_geoms), 1)))
+    ant_geoms = [
+        i for i in range(model.ngeom) if model.geom_bodyid[i] > 0
+    ]  # the ant's own geoms (not floor, walls)
+    np.testing.assert_allclose(
+        model.geom_solref[ant_geoms], np.tile([0.02, 1.0], (len(ant_geoms), 1))
+    )
+    np.testing.assert_allclose(
+        model.geom_solimp[ant_geoms, :3], np.tile([0.8, 0.8, 0.01], (len(ant_geoms), 1))
+    )
     assert env.action_space.shape == (8,) and env.observation_space.shape == (29,)
 
 
@@ -34,21 +42,36 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
     env = tasks.make_env(task)
     obs, _ = env.reset(seed=3)
     data = env.unwrapped.data
-    np.testing.assert_allclose(obs, np.concatenate([data.qpos, data.qvel]).astype(np.float32))  # 15 qpos ++ 14 qvel
+    np.testing.assert_allclose(
+        obs, np.concatenate([data.qpos, data.qvel]).astype(np.float32)
+    )  # 15 qpos ++ 14 qvel
     assert np.abs(obs[:2]).max() <= 0.1  # the start cell (1, 1) is D4RL's origin, plus U(-0.1, 0.1)
     model = env.unwrapped.model
-    blocks = {tuple(np.round(model.geom_pos[i][:2]).astype(int)) for i in range(model.ngeom) if model.geom_size[i][2] == 1}
-    walls = {(4 * j - 4, 4 * i - 4) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell == 1}
+    blocks = {
+        tuple(np.round(model.geom_pos[i][:2]).astype(int))
+        for i in range(model.ngeom)
+        if model.geom_size[i][2] == 1
+    }
+    walls = {
+        (4 * j - 4, 4 * i - 4)
+        for i, row in enumerate(task.maze_map)
+        for j, cell in enumerate(row)
+        if cell == 1
+    }
     assert blocks == walls  # every wall where D4RL puts it: cell (i, j) at (4j - 4, 4i - 4)
     goals = []
-    for seed in range(20):  # the goal: the centre of cell (6, 6), (20, 20), plus U(0, 1) + U(0, 0.5), redrawn per reset
+    for seed in range(
+        20
+    ):  # the goal: the centre of cell (6, 6), (20, 20), plus U(0, 1) + U(0, 0.5), redrawn per reset
         env.reset(seed=seed)
         goals.append(env.unwrapped.goal.copy())
     goals = np.array(goals)
     assert (goals >= 20).all() and (goals <= 21.5).all() and len(np.unique(goals[:, 0])) == 20
     assert {tuple(int(v[0]) for v in tasks.maze_cell_of(task, goal)) for goal in goals} == {(6, 6)}
     unwrapped, outcomes = env.unwrapped, []
-    for distance in np.linspace(0.3, 1.2, 46):  # the ant moves a little during the step: judge the distance after it
+    for distance in np.linspace(
+        0.3, 1.2, 46
+    ):  # the ant moves a little during the step: judge the distance after it
         env.reset(seed=0)
         qpos = unwrapped.data.qpos.copy()
         qpos[:2] = unwrapped.goal + [distance, 0.0]
@@ -57,7 +80,9 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
         after = np.linalg.norm(unwrapped.data.qpos[:2] - unwrapped.goal)
         assert info["success"] == (after <= 0.5) == terminated == (reward == 1.0), (distance, after)
         outcomes.append((after, info["success"]))
-    assert any(0.45 < after <= 0.5 and success for after, success in outcomes)  # D4RL's 0.5, not gymnasium's 0.45
+    assert any(
+        0.45 < after <= 0.5 and success for after, success in outcomes
+    )  # D4RL's 0.5, not gymnasium's 0.45
     assert any(not success for _, success in outcomes)
 
 
@@ -70,7 +95,9 @@ def write_d4rl_frame_file(path, num_episodes=6, steps=100, seed=0):
     for episode in range(num_episodes):
         env.reset(seed=seed + episode)
         qpos = unwrapped.data.qpos.copy()
-        qpos[:2] = rng.uniform([-1.5, -1.5], [9.5, 1.5])  # anywhere along the corridor, cells (1, 1) to (1, 3)
+        qpos[:2] = rng.uniform(
+            [-1.5, -1.5], [9.5, 1.5]
+        )  # anywhere along the corridor, cells (1, 1) to (1, 3)
         unwrapped.set_state(qpos, unwrapped.data.qvel)
         obs = np.concatenate([unwrapped.data.qpos, unwrapped.data.qvel]).astype(np.float32)
         for t in range(steps):
@@ -90,27 +117,43 @@ def write_d4rl_frame_file(path, num_episodes=6, steps=100, seed=0):
 def test_a_d4rl_frame_file_picks_the_d4rl_ant_and_lands_in_free_cells(tmp_path, capsys):
     columns = write_d4rl_frame_file(tmp_path / "d4rl.hdf5")
     task = tasks.TASKS["antmaze-tiny-v0"]  # the gymnasium ant by default
-    data, data_task = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "d4rl.hdf5"))
+    data, data_task = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(tmp_path / "d4rl.hdf5")
+    )
     assert data_task.ant == "d4rl" and "running the D4RL ant" in capsys.readouterr().out
     rows, cols = tasks.maze_cell_of(data_task, data.observations[:, :2])
     assert all(task.maze_map[r][c] != 1 for r, c in zip(rows, cols))
     # read in gymnasium-robotics' frame, a fifth of them would lie in walls: the frames really differ
     rows, cols = tasks.maze_cell_of(task, data.observations[:, :2])
-    assert np.mean([task.maze_map[r][c] == 1 if 0 <= r < 3 and 0 <= c < 5 else True for r, c in zip(rows, cols)]) > 0.1
+    assert (
+        np.mean(
+            [
+                task.maze_map[r][c] == 1 if 0 <= r < 3 and 0 <= c < 5 else True
+                for r, c in zip(rows, cols)
+            ]
+        )
+        > 0.1
+    )
     # OGBench's .npz (terminals mark trajectory ends, no rewards) reads as the same transitions
     ends = np.array(columns["timeouts"], dtype=bool)
     observations = np.array(columns["observations"])
     np.savez(tmp_path / "ogbench.npz", observations=observations, actions=np.array(columns["actions"]), terminals=ends,
              qpos=observations[:, :15], qvel=observations[:, 15:])  # fmt: skip
-    from_npz, npz_task = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "ogbench.npz"))
+    from_npz, npz_task = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(tmp_path / "ogbench.npz")
+    )
     assert npz_task.ant == "d4rl" and "OGBench dataset" in capsys.readouterr().out
     np.testing.assert_array_equal(from_npz.observations, data.observations)
     np.testing.assert_array_equal(from_npz.episode_ends, data.episode_ends)
 
 
 def test_data_picks_its_ant_and_a_forced_ant_that_does_not_hold_it_is_refused_with_the_fix(capsys):
-    task = tasks.TASKS["antmaze-medium-diverse-v2"]  # the gymnasium ant unless --ant or the data says otherwise
-    free = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+    task = tasks.TASKS[
+        "antmaze-medium-diverse-v2"
+    ]  # the gymnasium ant unless --ant or the data says otherwise
+    free = [
+        (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
+    ]
     rows, cols = len(task.maze_map), len(task.maze_map[0])
     xy = {"d4rl": np.array([(4 * j - 4, 4 * i - 4) for i, j in free], dtype=float),  # the free cells' centres
           "gymnasium": np.array([(4 * j + 2 - 2 * cols, 2 * rows - 4 * i - 2) for i, j in free], dtype=float)}  # fmt: skip
@@ -119,7 +162,10 @@ def test_data_picks_its_ant_and_a_forced_ant_that_does_not_hold_it_is_refused_wi
         forced = dataclasses.replace(task, ant=other)
         with pytest.raises(SystemExit):
             tasks.ant_of_the_data(forced, xy[ant], "data", requested=other)
-        assert f"the data lies in the {ant} ant's frame (100% there): pass --ant {ant}" in capsys.readouterr().err
+        assert (
+            f"the data lies in the {ant} ant's frame (100% there): pass --ant {ant}"
+            in capsys.readouterr().err
+        )
     with pytest.raises(SystemExit):  # in neither frame
         tasks.ant_of_the_data(task, xy["d4rl"] + 100, "data")
     assert "the data belongs to another maze" in capsys.readouterr().err
@@ -135,10 +181,24 @@ def test_scripts_run_on_the_d4rl_ant_from_a_d4rl_file(tmp_path):
     assert "losses/qf_loss" in read_scalars(only_run(tmp_path / "auto"))
     refused = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", tmp_path / "d4rl.hdf5",
                          "--ant", "gymnasium", *tiny, cwd=tmp_path / "forced", check=False)  # fmt: skip
-    assert refused.returncode == 2 and "--ant gymnasium" in refused.stderr and "Traceback" not in refused.stderr
-    assert "the data lies in the d4rl ant's frame (100% there): pass --ant d4rl" in refused.stderr  # the fix
+    assert (
+        refused.returncode == 2
+        and "--ant gymnasium" in refused.stderr
+        and "Traceback" not in refused.stderr
+    )
+    assert (
+        "the data lies in the d4rl ant's frame (100% there): pass --ant d4rl" in refused.stderr
+    )  # the fix
     assert not (tmp_path / "forced" / "runs").exists()
-    wrong_domain = run_script("explore_baseline.py", "--env", "pointmaze-umaze-v2", "--ant", "d4rl", cwd=tmp_path, check=False)
+    wrong_domain = run_script(
+        "explore_baseline.py",
+        "--env",
+        "pointmaze-umaze-v2",
+        "--ant",
+        "d4rl",
+        cwd=tmp_path,
+        check=False,
+    )
     assert wrong_domain.returncode == 2 and "applies to antmaze tasks only" in wrong_domain.stderr
 
 

@@ -15,7 +15,14 @@ import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 
 def test_task_table_has_every_documented_name():
-    for maze in ("umaze", "umaze-diverse", "medium-play", "medium-diverse", "large-play", "large-diverse"):
+    for maze in (
+        "umaze",
+        "umaze-diverse",
+        "medium-play",
+        "medium-diverse",
+        "large-play",
+        "large-diverse",
+    ):
         assert f"antmaze-{maze}-v2" in tasks.TASKS
     for maze in ("medium-play", "medium-diverse", "large-play", "large-diverse"):
         for suffix in ("-2", "-3", "-4"):
@@ -31,8 +38,15 @@ def test_task_table_has_every_documented_name():
     ):
         assert name in tasks.TASKS
     assert tasks.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
-    assert tasks.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"  # goal-agnostic data
-    assert tasks.TASKS["kitchen-mixed-v0"].kitchen_tasks == ("microwave", "kettle", "bottom burner", "light switch")
+    assert (
+        tasks.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"
+    )  # goal-agnostic data
+    assert tasks.TASKS["kitchen-mixed-v0"].kitchen_tasks == (
+        "microwave",
+        "kettle",
+        "bottom burner",
+        "light switch",
+    )
 
 
 @pytest.mark.parametrize(
@@ -64,10 +78,14 @@ def test_start_and_goal_cells(name, goal_cell):
 def test_antmaze_observation_is_d4rl_layout():
     env = tasks.make_env(tasks.TASKS["antmaze-large-diverse-v2"])
     obs, _ = env.reset(seed=3)
-    assert obs.shape == (29,) and obs.dtype == np.float32  # 27-dim ant state without contact forces (P8), xy first
+    assert (
+        obs.shape == (29,) and obs.dtype == np.float32
+    )  # 27-dim ant state without contact forces (P8), xy first
     np.testing.assert_allclose(obs[:2], env.unwrapped.data.qpos[:2], atol=1e-6)
     np.testing.assert_allclose(
-        obs[2:17], env.unwrapped.data.qpos[2:15].tolist() + env.unwrapped.data.qvel[:2].tolist(), atol=1e-5
+        obs[2:17],
+        env.unwrapped.data.qpos[2:15].tolist() + env.unwrapped.data.qvel[:2].tolist(),
+        atol=1e-5,
     )
 
 
@@ -75,7 +93,9 @@ def test_cell_helper_matches_gymnasium_robotics():
     for name in ("antmaze-large-diverse-v2", "pointmaze-medium-v2"):
         task = tasks.TASKS[name]
         maze = tasks.make_env(task).unwrapped.maze
-        cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
+        cells = [
+            (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
+        ]
         centres = np.array([maze.cell_rowcol_to_xy(np.array(cell)) for cell in cells])
         jitter = 0.49 * maze.maze_size_scaling * np.array([1.0, -1.0])  # still inside the same cell
         for offset in (0.0, jitter, -jitter):
@@ -93,11 +113,15 @@ def test_eval_maze_is_not_mirrored_against_the_collection_maze():
     }
     for maze, layout in collection.items():
         ours = tasks.TASKS[f"antmaze-{maze}-v2"].maze_map
-        assert [[cell == 1 for cell in row] for row in ours] == [[cell == 1 for cell in row] for row in layout]
+        assert [[cell == 1 for cell in row] for row in ours] == [
+            [cell == 1 for cell in row] for row in layout
+        ]
 
 
 def test_training_reward_convention():
-    assert tasks.training_reward(tasks.TASKS["antmaze-large-diverse-v2"], np.array([0.0, 1.0])).tolist() == [-1.0, 0.0]
+    assert tasks.training_reward(
+        tasks.TASKS["antmaze-large-diverse-v2"], np.array([0.0, 1.0])
+    ).tolist() == [-1.0, 0.0]
     assert tasks.training_reward(tasks.TASKS["pointmaze-umaze-v2"], 1.0) == 0.0
     assert tasks.training_reward(tasks.TASKS["kitchen-mixed-v0"], 3.0) == 3.0
 
@@ -117,9 +141,17 @@ def test_kitchen_envs_and_observation():
     obs, _ = train_env.reset(seed=0)
     qpos = train_env.unwrapped.data.qpos  # 9 robot joints, then 21 object joints
     assert obs.shape == (30,) and len(qpos) == 30
-    np.testing.assert_allclose(obs, qpos, atol=0.02)  # robot qpos + object qpos (the env adds small observation noise)
-    assert not train_env.unwrapped.remove_task_when_completed and not train_env.unwrapped.terminate_on_tasks_completed
-    assert eval_env.unwrapped.remove_task_when_completed and eval_env.unwrapped.terminate_on_tasks_completed
+    np.testing.assert_allclose(
+        obs, qpos, atol=0.02
+    )  # robot qpos + object qpos (the env adds small observation noise)
+    assert (
+        not train_env.unwrapped.remove_task_when_completed
+        and not train_env.unwrapped.terminate_on_tasks_completed
+    )
+    assert (
+        eval_env.unwrapped.remove_task_when_completed
+        and eval_env.unwrapped.terminate_on_tasks_completed
+    )
     _, _, _, _, info = train_env.step(np.zeros(9))
     assert tasks.episode_success(task, info) is False
 
@@ -128,8 +160,15 @@ def check_boundaries(data, num_episodes):
     assert data.episode_ends.sum() == num_episodes and data.episode_ends[-1]
     inside = ~data.episode_ends[:-1]
     # next_observations never cross an episode, and follow on exactly inside one
-    np.testing.assert_array_equal(data.next_observations[:-1][inside], data.observations[1:][inside])
-    assert (np.linalg.norm(data.next_observations[:-1][~inside] - data.observations[1:][~inside], axis=-1) > 1e-6).all()
+    np.testing.assert_array_equal(
+        data.next_observations[:-1][inside], data.observations[1:][inside]
+    )
+    assert (
+        np.linalg.norm(
+            data.next_observations[:-1][~inside] - data.observations[1:][~inside], axis=-1
+        )
+        > 1e-6
+    ).all()
 
 
 def test_minari_flattening_and_boundaries(datasets):
@@ -138,9 +177,9 @@ def test_minari_flattening_and_boundaries(datasets):
     assert data.observations.shape == (2000, 29) and data.actions.shape == (2000, 8)
     assert np.flatnonzero(data.episode_ends).tolist() == list(range(99, 2000, 100))
     check_boundaries(data, 20)
-    by_directory = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"]))[
-        0
-    ]
+    by_directory = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(datasets["root"] / datasets["antmaze_id"])
+    )[0]
     np.testing.assert_array_equal(by_directory.observations, data.observations)
 
 
@@ -157,40 +196,65 @@ def test_d4rl_file_follows_qlearning_dataset(datasets, tmp_path):
     np.testing.assert_array_equal(data.next_observations, minari_data.next_observations[keep])
     with h5py.File(datasets["hdf5"]) as file:
         np.savez(tmp_path / "same.npz", **{key: file[key][()] for key in file})
-    from_npz = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "same.npz"))[0]
+    from_npz = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(tmp_path / "same.npz")
+    )[0]
     np.testing.assert_array_equal(from_npz.observations, data.observations)
     # without a `timeouts` key, qlearning_dataset's step counter (the task's episode length) finds the same boundaries
     with h5py.File(datasets["hdf5"]) as file:
-        np.savez(tmp_path / "no_timeouts.npz", **{key: file[key][()] for key in file if key != "timeouts"})
-    counted = tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz"))[0]
+        np.savez(
+            tmp_path / "no_timeouts.npz",
+            **{key: file[key][()] for key in file if key != "timeouts"},
+        )
+    counted = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(tmp_path / "no_timeouts.npz")
+    )[0]
     np.testing.assert_array_equal(counted.observations, data.observations)
     np.testing.assert_array_equal(counted.episode_ends, data.episode_ends)
 
 
 def test_unknown_env_lists_valid_names(tmp_path):
-    result = run_script("explore_baseline.py", "--env", "antmaze-huge-v9", cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py", "--env", "antmaze-huge-v9", cwd=tmp_path, check=False
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert "unknown --env 'antmaze-huge-v9'" in result.stderr and "antmaze-large-diverse-v2-3" in result.stderr
+    assert (
+        "unknown --env 'antmaze-huge-v9'" in result.stderr
+        and "antmaze-large-diverse-v2-3" in result.stderr
+    )
     assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_missing_dataset_says_how_to_get_it_without_retrying(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))
     start = time.time()
-    result = run_script("explore_baseline.py", "--env", "antmaze-large-diverse-v2", cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py", "--env", "antmaze-large-diverse-v2", cwd=tmp_path, check=False
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert "minari download D4RL/antmaze/large-diverse-v1" in result.stderr and "--dataset-path" in result.stderr
+    assert (
+        "minari download D4RL/antmaze/large-diverse-v1" in result.stderr
+        and "--dataset-path" in result.stderr
+    )
     assert str(tmp_path / "empty") in result.stderr
     assert time.time() - start < 25  # the downloader's retry loop would take ~23 s on its own
 
 
 def test_size_mismatch_names_both_sizes(datasets, tmp_path):
     result = run_script(
-        "explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["pointmaze_id"], cwd=tmp_path, check=False
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["pointmaze_id"],
+        cwd=tmp_path,
+        check=False,
     )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     # flattened as antmaze data (achieved_goal ++ observation): 2 + 4
-    assert "observation size 6 and action size 2" in result.stderr and "has 29 and 8" in result.stderr
+    assert (
+        "observation size 6 and action size 2" in result.stderr and "has 29 and 8" in result.stderr
+    )
 
 
 def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
@@ -200,7 +264,13 @@ def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
     truncated.write_bytes(datasets["hdf5"].read_bytes()[: datasets["hdf5"].stat().st_size // 2])
     for path in (garbage, truncated):
         result = run_script(
-            "explore_baseline.py", "--env", "antmaze-tiny-v0", "--dataset-path", path, cwd=tmp_path, check=False
+            "explore_baseline.py",
+            "--env",
+            "antmaze-tiny-v0",
+            "--dataset-path",
+            path,
+            cwd=tmp_path,
+            check=False,
         )
         assert result.returncode == 2 and "Traceback" not in result.stderr
         assert f"cannot read dataset file {path}" in result.stderr
@@ -215,4 +285,6 @@ def test_every_task_builds_and_the_task_module_needs_no_torch():
         assert obs.shape == env.observation_space.shape and np.isfinite(obs).all(), name
         env.close()
     code = "import sys, tasks; sys.exit('torch' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0  # usable alone, without torch
+    assert (
+        subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
+    )  # usable alone, without torch

@@ -40,7 +40,9 @@ def test_progress_says_warm_up_then_takes_its_eta_from_the_learning_speed(capsys
     clock.now = 1.0  # the warm-up: 1,000 random steps in 1 s
     progress.log(999, 1000, {}, None, math.nan, None)
     assert "warm-up, learning from step 1000" in capsys.readouterr().out
-    progress.log(1000, 1001, {"qf_loss": torch.tensor(0.5)}, None, math.nan, None)  # the first update
+    progress.log(
+        1000, 1001, {"qf_loss": torch.tensor(0.5)}, None, math.nan, None
+    )  # the first update
     clock.now = 101.0  # learning: 1,000 steps in 100 s, so the last 1,000 take 100 s (the overall speed says 50 s)
     progress.log(1999, 2000, {"qf_loss": torch.tensor(0.5)}, None, 0.5, None)
     assert "ETA 0.03 h" in capsys.readouterr().out
@@ -48,30 +50,66 @@ def test_progress_says_warm_up_then_takes_its_eta_from_the_learning_speed(capsys
 
 
 def test_progress_names_an_overrun_and_a_run_that_never_learns(capsys):
-    progress = experiment.Progress(Writer(), SimpleNamespace(total_timesteps=3000, learning_starts=100), "run", 0)
+    progress = experiment.Progress(
+        Writer(), SimpleNamespace(total_timesteps=3000, learning_starts=100), "run", 0
+    )
     progress.done(3003, 1.0, 1234, skill_horizon=4)
-    assert "done at env step 3003 (3 past --total-timesteps: the last skill's 4 steps run whole)" in capsys.readouterr().out
-    experiment.Progress(Writer(), SimpleNamespace(total_timesteps=500, learning_starts=500), "run", 0)
+    assert (
+        "done at env step 3003 (3 past --total-timesteps: the last skill's 4 steps run whole)"
+        in capsys.readouterr().out
+    )
+    experiment.Progress(
+        Writer(), SimpleNamespace(total_timesteps=500, learning_starts=500), "run", 0
+    )
     assert "never learns" in capsys.readouterr().out
 
 
-def test_a_loss_that_is_not_finite_stops_the_run_with_its_state_saved(tmp_path, capsys, monkeypatch):
+def test_a_loss_that_is_not_finite_stops_the_run_with_its_state_saved(
+    tmp_path, capsys, monkeypatch
+):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "run").mkdir(parents=True)
-    progress = experiment.Progress(Writer(), SimpleNamespace(total_timesteps=3000, learning_starts=0), "run", 0)
+    progress = experiment.Progress(
+        Writer(), SimpleNamespace(total_timesteps=3000, learning_starts=0), "run", 0
+    )
     state = {"script": "supe.py", "run_name": "run", "global_step": 100}
     with pytest.raises(SystemExit) as stop:
-        progress.log(99, 100, {"qf_loss": torch.tensor(float("nan"))}, lambda step: state, math.nan, None)
-    assert stop.value.code == 2 and "losses/qf_loss is nan at env step 100" in capsys.readouterr().err
+        progress.log(
+            99, 100, {"qf_loss": torch.tensor(float("nan"))}, lambda step: state, math.nan, None
+        )
+    assert (
+        stop.value.code == 2 and "losses/qf_loss is nan at env step 100" in capsys.readouterr().err
+    )
     assert (tmp_path / "runs" / "run" / "checkpoint_nonfinite.pt").exists()
 
 
-TINY = ["--env", "antmaze-tiny-v0", "--batch-size", 16, "--hidden-dim", 16, "--num-qs", 2, "--eval-episodes", 1]
+TINY = [
+    "--env",
+    "antmaze-tiny-v0",
+    "--batch-size",
+    16,
+    "--hidden-dim",
+    16,
+    "--num-qs",
+    2,
+    "--eval-episodes",
+    1,
+]
 ONLINE = [*TINY, "--total-timesteps", 100_000, "--learning-starts", 100, "--eval-frequency", 50_000]
 PRETRAINING = ["--env", "antmaze-tiny-v0", *SKILL_TINY, "--offline-steps", 100_000]
 CASES = {  # script, flags, what the checkpoint's step counts, the signal
-    "online": ("explore_baseline.py", [*ONLINE, "--checkpoint-frequency", 200], "env step", "SIGINT"),
-    "pretraining": ("supe.py", [*PRETRAINING, "--checkpoint-frequency", 20], "offline step", "SIGTERM"),
+    "online": (
+        "explore_baseline.py",
+        [*ONLINE, "--checkpoint-frequency", 200],
+        "env step",
+        "SIGINT",
+    ),
+    "pretraining": (
+        "supe.py",
+        [*PRETRAINING, "--checkpoint-frequency", 20],
+        "offline step",
+        "SIGTERM",
+    ),
 }
 
 
@@ -84,20 +122,35 @@ def test_an_interrupted_run_ends_in_one_line_that_resumes_it(case, datasets, tmp
     environment = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     command = [sys.executable, str(REPO / script), *flags]
     process = subprocess.Popen(
-        command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment
+        command,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=environment,
     )
     deadline = time.time() + 300
-    while not list(tmp_path.glob("runs/*/checkpoint.pt")) and time.time() < deadline and process.poll() is None:
+    while (
+        not list(tmp_path.glob("runs/*/checkpoint.pt"))
+        and time.time() < deadline
+        and process.poll() is None
+    ):
         time.sleep(0.05)
     time.sleep(0.5)
-    assert process.poll() is None, f"the run ended before it could be interrupted: {process.communicate()[1]}"
+    assert process.poll() is None, (
+        f"the run ended before it could be interrupted: {process.communicate()[1]}"
+    )
     process.send_signal(getattr(signal, name))
     _, err = process.communicate(timeout=120)
     assert process.returncode != 0 and "Traceback" not in err, err
     lines = [line for line in err.splitlines() if line.startswith("interrupted:")]
     assert len(lines) == 1 and f"({unit} " in lines[0] and "resume with: python " in lines[0], err
     resume = shlex.split(lines[0].split("resume with: python ", 1)[1])
-    assert resume[:-2] == command[1:] and resume[-2] == "--resume" and resume[-1].endswith("checkpoint.pt")
+    assert (
+        resume[:-2] == command[1:]
+        and resume[-2] == "--resume"
+        and resume[-1].endswith("checkpoint.pt")
+    )
     process = subprocess.Popen(
         [sys.executable, *resume],
         cwd=tmp_path,

@@ -60,7 +60,9 @@ def explore_tiny(datasets, *extra, cwd, check=True):
 
 
 def losses_of(run_dir):
-    return {tag: values for tag, values in read_scalars(run_dir).items() if tag.startswith("losses/")}
+    return {
+        tag: values for tag, values in read_scalars(run_dir).items() if tag.startswith("losses/")
+    }
 
 
 def test_runs_end_to_end(datasets, tmp_path):
@@ -70,9 +72,17 @@ def test_runs_end_to_end(datasets, tmp_path):
     for tag in EXPECTED:
         assert tag in scalars, tag
     assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
-    assert [step for step, _ in scalars["eval/success_rate"]] == [0, 200, 300]  # at step 0, every 200, and at the end
-    assert len(scalars["losses/qf_loss"]) == 2  # logged every 100 steps once the updates started at step 100
-    saved = torch.load(run_dir / "explore_baseline.pt", weights_only=True)  # plain tensors and primitives only
+    assert [step for step, _ in scalars["eval/success_rate"]] == [
+        0,
+        200,
+        300,
+    ]  # at step 0, every 200, and at the end
+    assert (
+        len(scalars["losses/qf_loss"]) == 2
+    )  # logged every 100 steps once the updates started at step 100
+    saved = torch.load(
+        run_dir / "explore_baseline.pt", weights_only=True
+    )  # plain tensors and primitives only
     assert saved["args"]["env_id"] == "antmaze-tiny-v0" and "actor.mean.weight" in saved["agent"]
 
 
@@ -120,18 +130,42 @@ def test_resume_gives_the_same_losses(datasets, tmp_path):
     full, resumed = losses_of(full_dir), losses_of(resumed_dir)
     assert set(full) == set(resumed)
     for tag, values in full.items():
-        after = [(step, value) for step, value in values if step > resumed_at]  # step 300 came before the checkpoint
+        after = [
+            (step, value) for step, value in values if step > resumed_at
+        ]  # step 300 came before the checkpoint
         assert after and after == resumed[tag], tag
     # and resumed in its own folder, as the sweep runner does: the event files read as those of the uninterrupted run
-    uninterrupted = {tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS}
-    assert resume_in_place("explore_baseline.py", args, full_dir, tmp_path / "in_place") == uninterrupted
+    uninterrupted = {
+        tag: values for tag, values in read_scalars(full_dir).items() if tag not in TIMING_TAGS
+    }
+    assert (
+        resume_in_place("explore_baseline.py", args, full_dir, tmp_path / "in_place")
+        == uninterrupted
+    )
 
 
 def test_mismatched_checkpoint_is_refused(datasets, tmp_path):
-    args = ["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--checkpoint-frequency", 100]
+    args = [
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-id",
+        datasets["antmaze_id"],
+        *TINY,
+        "--checkpoint-frequency",
+        100,
+    ]
     run_script("explore_baseline.py", *args, cwd=tmp_path)
     checkpoint = only_run(tmp_path) / "checkpoint.pt"
-    result = run_script("explore_baseline.py", *args, "--hidden-dim", 64, "--resume", checkpoint, cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py",
+        *args,
+        "--hidden-dim",
+        64,
+        "--resume",
+        checkpoint,
+        cwd=tmp_path,
+        check=False,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "hidden_dim 32 (this run: 64)" in result.stderr
 
@@ -149,11 +183,21 @@ def test_first_goal_env_step_is_the_first_successful_episode(tmp_path):
                "--total-timesteps", 1000, "--learning-starts", 1000, cwd=tmp_path)  # fmt: skip
     scalars = read_scalars(only_run(tmp_path))
     first_success = next(step for step, value in scalars["charts/episodic_success"] if value == 1.0)
-    assert scalars["charts/first_goal_env_step"] == [(first_success, float(first_success))]  # logged at the env steps taken
+    assert scalars["charts/first_goal_env_step"] == [
+        (first_success, float(first_success))
+    ]  # logged at the env steps taken
 
 
 def test_offline_ratio_bounds(datasets, tmp_path):
-    result = run_script("explore_baseline.py", "--env", "antmaze-tiny-v0", "--offline-ratio", 1.5, cwd=tmp_path, check=False)
+    result = run_script(
+        "explore_baseline.py",
+        "--env",
+        "antmaze-tiny-v0",
+        "--offline-ratio",
+        1.5,
+        cwd=tmp_path,
+        check=False,
+    )
     assert (
         result.returncode == 2
         and "--offline-ratio 1.5 is outside [0, 1]" in result.stderr
@@ -180,7 +224,9 @@ def fake_batch(rows, obs_dim=5, action_dim=3, reward=0.0):
 def test_every_minibatch_has_the_offline_share(offline_ratio):
     utd, size = 5, 16
     offline_rows = round(size * offline_ratio)
-    batch = explore.interleave(fake_batch(utd * offline_rows, reward=1.0), fake_batch(utd * (size - offline_rows)), utd)
+    batch = explore.interleave(
+        fake_batch(utd * offline_rows, reward=1.0), fake_batch(utd * (size - offline_rows)), utd
+    )
     assert batch.rewards.shape == (utd * size,)
     for i in range(utd):
         assert batch.rewards[i * size : (i + 1) * size].sum() == offline_rows
@@ -230,38 +276,71 @@ def test_utd_schedule_steps_critic_utd_times_and_actor_once():
     agent = explore.RLPDAgent(5, 3, 16, Settings.num_qs, 0.05)
     optimizers = agent.make_optimizers(Settings)
     target_before = [p.clone() for p in agent.critic_target.parameters()]
-    losses = explore.rlpd_update(agent, optimizers, fake_batch(Settings.utd_ratio * Settings.batch_size), Settings)
+    losses = explore.rlpd_update(
+        agent, optimizers, fake_batch(Settings.utd_ratio * Settings.batch_size), Settings
+    )
     steps = {name: int(next(iter(opt.state.values()))["step"]) for name, opt in optimizers.items()}
     assert steps == {"critic": 3, "actor": 1, "alpha": 1}
     assert set(losses) == {"qf_loss", "q_values", "actor_loss", "alpha_loss", "entropy", "alpha"}
     # three Polyak steps moved every target weight towards the critic, and never all the way
-    for before, target, online in zip(target_before, agent.critic_target.parameters(), agent.critic.parameters()):
+    for before, target, online in zip(
+        target_before, agent.critic_target.parameters(), agent.critic.parameters()
+    ):
         assert not torch.equal(before, target) or torch.equal(before, online)
-        assert not torch.equal(target, online) or torch.equal(before, online)  # tau < 1: never all the way
+        assert not torch.equal(target, online) or torch.equal(
+            before, online
+        )  # tau < 1: never all the way
     assert agent.log_alpha.exp().item() != pytest.approx(0.05, abs=0)
 
 
 def test_target_uses_only_the_chosen_target_critics():
     torch.manual_seed(0)
-    critic, target = explore.VectorizedQNetwork(5, 3, 16, 4), explore.VectorizedQNetwork(5, 3, 16, 4)
+    critic, target = (
+        explore.VectorizedQNetwork(5, 3, 16, 4),
+        explore.VectorizedQNetwork(5, 3, 16, 4),
+    )
     batch, next_actions = fake_batch(8, reward=-1.0), torch.rand(8, 3) * 2 - 1
     all_next_q = target(batch.next_observations, next_actions).detach()
     for members in ([2], [0, 3]):
         _, _ = explore.critic_loss_fn(
-            critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members), torch.tensor(0.1), 0.99, False
+            critic,
+            target,
+            batch,
+            next_actions,
+            torch.zeros(8),
+            torch.tensor(members),
+            torch.tensor(0.1),
+            0.99,
+            False,
         )
         subset = target(batch.next_observations, next_actions, torch.tensor(members)).detach()
         np.testing.assert_allclose(subset, all_next_q[members], rtol=1e-5, atol=1e-6)
         q = critic(batch.observations, batch.actions).detach()
         expected = ((q - (-1.0 + 0.99 * all_next_q[members].min(0).values)) ** 2).mean()
         loss, _ = explore.critic_loss_fn(
-            critic, target, batch, next_actions, torch.zeros(8), torch.tensor(members), torch.tensor(0.1), 0.99, False
+            critic,
+            target,
+            batch,
+            next_actions,
+            torch.zeros(8),
+            torch.tensor(members),
+            torch.tensor(0.1),
+            0.99,
+            False,
         )
         assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
     # masks stop the bootstrap
     terminal = batch._replace(masks=torch.zeros(8))
     loss, _ = explore.critic_loss_fn(
-        critic, target, terminal, next_actions, torch.zeros(8), torch.tensor([1]), torch.tensor(0.1), 0.99, False
+        critic,
+        target,
+        terminal,
+        next_actions,
+        torch.zeros(8),
+        torch.tensor([1]),
+        torch.tensor(0.1),
+        0.99,
+        False,
     )
     assert loss.item() == pytest.approx(
         ((critic(batch.observations, batch.actions).detach() + 1.0) ** 2).mean().item(), rel=1e-5
@@ -272,18 +351,28 @@ def test_target_critic_choice_is_random_per_minibatch():
     torch.manual_seed(0)
     chosen = []
 
-    def recording_critic_loss(critic, critic_target, batch, next_actions, next_log_probs, members, *rest):
+    def recording_critic_loss(
+        critic, critic_target, batch, next_actions, next_log_probs, members, *rest
+    ):
         chosen.append(tuple(members.tolist()))
-        return explore.critic_loss_fn(critic, critic_target, batch, next_actions, next_log_probs, members, *rest)
+        return explore.critic_loss_fn(
+            critic, critic_target, batch, next_actions, next_log_probs, members, *rest
+        )
 
     settings = type("S", (Settings,), {"num_qs": 10, "num_min_qs": 2, "utd_ratio": 8})
     agent = explore.RLPDAgent(5, 3, 16, 10, 0.05)
     batch = fake_batch(settings.utd_ratio * settings.batch_size)
     for _ in range(3):
         explore.rlpd_update(
-            agent, agent.make_optimizers(settings), batch, settings, (recording_critic_loss, explore.actor_loss_fn)
+            agent,
+            agent.make_optimizers(settings),
+            batch,
+            settings,
+            (recording_critic_loss, explore.actor_loss_fn),
         )
-    assert len(chosen) == 24 and all(len(set(members)) == 2 for members in chosen)  # 2 distinct critics, every minibatch
+    assert len(chosen) == 24 and all(
+        len(set(members)) == 2 for members in chosen
+    )  # 2 distinct critics, every minibatch
     assert len(set(chosen)) > 10  # drawn anew for every minibatch
 
 
@@ -318,7 +407,9 @@ def test_batched_ensemble_equals_a_loop_of_modules():
                 bias[e, 0] -= 0.1
     batch = fake_batch(8)
     q_batched = ensemble(batch.observations, batch.actions)
-    q_loop = torch.stack([m(torch.cat([batch.observations, batch.actions], -1)).squeeze(-1) for m in loop])
+    q_loop = torch.stack(
+        [m(torch.cat([batch.observations, batch.actions], -1)).squeeze(-1) for m in loop]
+    )
     torch.testing.assert_close(q_batched, q_loop)
     target = torch.randn(8)
     ((q_batched - target) ** 2).mean().backward()
@@ -330,7 +421,11 @@ def test_flax_initialisation():
     torch.manual_seed(0)
     layer = explore.EnsembleLinear(3, 200, 100)
     bound = (6 / 300) ** 0.5
-    assert layer.weight.abs().max() <= bound and layer.weight.abs().max() > 0.95 * bound and layer.bias.abs().sum() == 0
+    assert (
+        layer.weight.abs().max() <= bound
+        and layer.weight.abs().max() > 0.95 * bound
+        and layer.bias.abs().sum() == 0
+    )
 
 
 def test_tanh_gaussian_log_prob():
@@ -346,11 +441,13 @@ def test_tanh_gaussian_log_prob():
         torch.distributions.Normal(mean, log_std.exp()), torch.distributions.TanhTransform()
     )
     torch.testing.assert_close(action, torch.tanh(pre_tanh))
-    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_tanh).sum(-1) - torch.log1p(
-        -(torch.tanh(pre_tanh) ** 2)
-    ).sum(-1)
+    reference = torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_tanh).sum(
+        -1
+    ) - torch.log1p(-(torch.tanh(pre_tanh) ** 2)).sum(-1)
     torch.testing.assert_close(log_prob, reference, rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(log_prob, distribution.log_prob(action).sum(-1), rtol=1e-3, atol=1e-3)
+    torch.testing.assert_close(
+        log_prob, distribution.log_prob(action).sum(-1), rtol=1e-3, atol=1e-3
+    )
     assert torch.equal(actor.deterministic(obs), torch.tanh(mean))
 
 
@@ -367,7 +464,9 @@ def test_offline_labels():
     assert ((predicted_mask > 0) & (predicted_mask < 1)).all()
     predicted = explore.label_offline_batch(offline, "pred", -1.0, reward_model, rnd, use_rnd=False)
     torch.testing.assert_close(predicted.rewards, predicted_reward)
-    ground_truth = explore.label_offline_batch(offline, "gt", -1.0, reward_model, rnd, use_rnd=False)
+    ground_truth = explore.label_offline_batch(
+        offline, "gt", -1.0, reward_model, rnd, use_rnd=False
+    )
     assert (ground_truth.rewards == 7.0).all() and (ground_truth.masks == 0.5).all()
     torch.testing.assert_close(minimum.observations, offline.observations)
 
@@ -392,7 +491,9 @@ def test_reward_model_learns_rewards_and_masks():
     reward_model = explore.RewardModel(5, 3, 32)
     optimizer = torch.optim.Adam(reward_model.parameters(), lr=1e-3)
     online = fake_batch(200)
-    online = online._replace(rewards=online.observations[:, 0], masks=(online.observations[:, 1] > 0).float())
+    online = online._replace(
+        rewards=online.observations[:, 0], masks=(online.observations[:, 1] > 0).float()
+    )
     first = explore.update_reward_model(reward_model, optimizer, online, 20)
     for _ in range(30):
         last = explore.update_reward_model(reward_model, optimizer, online, 20)
@@ -405,7 +506,9 @@ def test_batched_update_gives_the_loop_of_modules_losses():
 
     from conftest import REPO
 
-    spec = importlib.util.spec_from_file_location("update_speed", REPO / "benchmark" / "update_speed.py")
+    spec = importlib.util.spec_from_file_location(
+        "update_speed", REPO / "benchmark" / "update_speed.py"
+    )
     update_speed = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(update_speed)
     torch.manual_seed(0)
@@ -422,7 +525,10 @@ def test_batched_update_gives_the_loop_of_modules_losses():
             assert value.item() == pytest.approx(loop_losses[name].item(), rel=1e-4, abs=1e-6), name
     batch = fake_batch(8)
     torch.testing.assert_close(
-        agent.critic(batch.observations, batch.actions), loop.critic(batch.observations, batch.actions), rtol=1e-4, atol=1e-5
+        agent.critic(batch.observations, batch.actions),
+        loop.critic(batch.observations, batch.actions),
+        rtol=1e-4,
+        atol=1e-5,
     )
 
 
@@ -434,7 +540,9 @@ def test_compiled_runs_are_reproducible(datasets, tmp_path):
         assert "the losses are compiled" in result.stdout
         scalars = read_scalars(only_run(tmp_path / name))
         runs.append({tag: values for tag, values in scalars.items() if tag not in TIMING_TAGS})
-    assert len(runs[0]["losses/qf_loss"]) == 2 and all(math.isfinite(v) for _, v in runs[0]["losses/qf_loss"])
+    assert len(runs[0]["losses/qf_loss"]) == 2 and all(
+        math.isfinite(v) for _, v in runs[0]["losses/qf_loss"]
+    )
     assert runs[0] == runs[1]
 
 
@@ -448,10 +556,23 @@ def test_compiled_updates_compute_what_eager_updates_do():
     with torch._inductor.config.patch(fallback_random=True):
         for setting in ("no", "yes"):
             agent = copy.deepcopy(start)
-            optimizers, loss_fns = agent.make_optimizers(Settings), explore.compile_loss_fns(setting, 0)
+            optimizers, loss_fns = (
+                agent.make_optimizers(Settings),
+                explore.compile_loss_fns(setting, 0),
+            )
             torch.manual_seed(1)
-            losses = [explore.rlpd_update(agent, optimizers, batch, Settings, loss_fns) for batch in batches]
-            trained[setting] = agent, [value for out in losses for value in (out["qf_loss"].item(), out["actor_loss"].item())]
+            losses = [
+                explore.rlpd_update(agent, optimizers, batch, Settings, loss_fns)
+                for batch in batches
+            ]
+            trained[setting] = (
+                agent,
+                [
+                    value
+                    for out in losses
+                    for value in (out["qf_loss"].item(), out["actor_loss"].item())
+                ],
+            )
     (eager, eager_losses), (compiled, compiled_losses) = trained["no"], trained["yes"]
     assert compiled_losses == pytest.approx(eager_losses, rel=1e-4, abs=1e-5)
     for mine, theirs in zip(compiled.state_dict().values(), eager.state_dict().values()):
@@ -459,7 +580,10 @@ def test_compiled_updates_compute_what_eager_updates_do():
 
 
 def test_auto_compiles_only_runs_long_enough_to_repay_it():
-    assert explore.compile_loss_fns("auto", 9_999) == (explore.critic_loss_fn, explore.actor_loss_fn)
+    assert explore.compile_loss_fns("auto", 9_999) == (
+        explore.critic_loss_fn,
+        explore.actor_loss_fn,
+    )
     assert explore.compile_loss_fns("no", 10**6) == (explore.critic_loss_fn, explore.actor_loss_fn)
     for setting, calls in [("auto", 10_000), ("yes", 1)]:
         critic_loss, actor_loss = explore.compile_loss_fns(setting, calls)

@@ -40,7 +40,11 @@ PORTABLE_KERNELS = {
     "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
 }
 # fewer instruction sets again, as an older CPU would offer: with the kernels pinned they must not change a number
-FEWER_INSTRUCTION_SETS = {**PORTABLE_KERNELS, "MKL_ENABLE_INSTRUCTIONS": "SSE4_2", "OPENBLAS_CORETYPE": "Prescott"}
+FEWER_INSTRUCTION_SETS = {
+    **PORTABLE_KERNELS,
+    "MKL_ENABLE_INSTRUCTIONS": "SSE4_2",
+    "OPENBLAS_CORETYPE": "Prescott",
+}
 VERSIONED = ("torch", "numpy", "mujoco", "gymnasium", "gymnasium-robotics", "minari")
 
 
@@ -72,11 +76,22 @@ HILP = ["--offline-steps", 40, "--hilp-log-frequency", 20, "--hilp-batch-size", 
         "--rnd-learning-starts", 150, "--rm-learning-starts", 150]  # fmt: skip
 CASES = {
     "explore": ("explore_baseline.py", [*ANT, *EXPLORE]),
-    "explore-online": ("explore_baseline.py", [*ANT, *EXPLORE, "--offline-ratio", 0, "--no-rnd-offline"]),
+    "explore-online": (
+        "explore_baseline.py",
+        [*ANT, *EXPLORE, "--offline-ratio", 0, "--no-rnd-offline"],
+    ),
     "explore-gt": ("explore_baseline.py", [*ANT, *EXPLORE, "--offline-relabel-type", "gt"]),
     "explore-pred-pointmaze": (
         "explore_baseline.py",
-        ["--env", "pointmaze-umaze-v2", "--dataset-id", "{pointmaze}", *EXPLORE, "--offline-relabel-type", "pred"],
+        [
+            "--env",
+            "pointmaze-umaze-v2",
+            "--dataset-id",
+            "{pointmaze}",
+            *EXPLORE,
+            "--offline-relabel-type",
+            "pred",
+        ],
     ),  # fmt: skip
     "supe": ("supe.py", [*ANT, *SUPE]),
     "supe-gt": ("supe.py", [*ANT, *SUPE, "--offline-relabel-type", "gt"]),
@@ -92,7 +107,10 @@ CASES = {
 
 def run_case(name, datasets, cwd, kernels=PORTABLE_KERNELS):
     script, flags = CASES[name]
-    flags = [str(flag).format(antmaze=datasets["antmaze_id"], pointmaze=datasets["pointmaze_id"]) for flag in flags]
+    flags = [
+        str(flag).format(antmaze=datasets["antmaze_id"], pointmaze=datasets["pointmaze_id"])
+        for flag in flags
+    ]
     run_script(script, *flags, cwd=cwd, env=kernels)
     scalars = read_scalars(only_run(cwd))
     return {tag: values for tag, values in sorted(scalars.items()) if tag not in TIMING_TAGS}
@@ -108,7 +126,9 @@ def differences(expected, actual):
             lines.append(f"{tag}: steps {steps_expected} != {steps_actual}")
             continue
         for (step, want), (_, got) in zip(expected[tag], actual[tag]):
-            if not math.isclose(want, got, rel_tol=1e-5, abs_tol=1e-6) and not (math.isnan(want) and math.isnan(got)):
+            if not math.isclose(want, got, rel_tol=1e-5, abs_tol=1e-6) and not (
+                math.isnan(want) and math.isnan(got)
+            ):
                 lines.append(f"{tag} at step {step}: {want} != {got}")
                 break
     return lines
@@ -116,13 +136,20 @@ def differences(expected, actual):
 
 def check_against_the_recording(name, datasets, cwd, kernels=PORTABLE_KERNELS):
     golden = json.loads(GOLDEN.read_text())
-    assert name in golden, f"no recorded scalars for {name}: run python tests/test_golden_scalars.py --write"
+    assert name in golden, (
+        f"no recorded scalars for {name}: run python tests/test_golden_scalars.py --write"
+    )
     lines = differences(golden[name], run_case(name, datasets, cwd, kernels))
-    recorded, running = describe(golden.get("recorded_on", {"cpu": "unknown"})), describe(this_machine())
+    recorded, running = (
+        describe(golden.get("recorded_on", {"cpu": "unknown"})),
+        describe(this_machine()),
+    )
     where = f"recorded on: {recorded}\nrunning on:  {running}"
     if recorded != running:
         where += "\n(if only the machine differs, the pinned kernels do not hold across these two: say so in an issue)"
-    assert not lines, f"{name}: the run no longer logs what it logged when recorded\n{where}\n" + "\n".join(lines)
+    assert not lines, (
+        f"{name}: the run no longer logs what it logged when recorded\n{where}\n" + "\n".join(lines)
+    )
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -139,7 +166,9 @@ def test_the_kernel_pinning_is_in_force():
     """torch honours ATEN_CPU_CAPABILITY (a torch that stopped reading it would silently unpin every run)."""
     code = "import torch; print(torch.backends.cpu.get_cpu_capability())"
     env = {**os.environ, **PORTABLE_KERNELS}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
     assert result.stdout.strip() == "DEFAULT"
 
 

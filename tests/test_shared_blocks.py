@@ -16,7 +16,10 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-BLOCK = re.compile(r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$", re.M | re.S)
+BLOCK = re.compile(
+    r"^[ \t]*# \[shared:(?P<name>[\w-]+)\] begin\n(?P<body>.*?)^[ \t]*# \[shared:(?P=name)\] end$",
+    re.M | re.S,
+)
 ALL = ["explore_baseline.py", "supe.py", "online_traj_skill.py", "hilp_offline.py"]
 # block -> the scripts that must carry it; the first one is the canonical copy
 REQUIRED = {
@@ -45,7 +48,9 @@ def blocks(path):
         assert match["name"] not in found, f"{path.name} has two [shared:{match['name']}] blocks"
         found[match["name"]] = match["body"]
     begins = re.findall(r"# \[shared:([\w-]+)\] begin", text)
-    assert sorted(begins) == sorted(found), f"{path.name}: unmatched begin/end markers {sorted(set(begins) ^ set(found))}"
+    assert sorted(begins) == sorted(found), (
+        f"{path.name}: unmatched begin/end markers {sorted(set(begins) ^ set(found))}"
+    )
     return found
 
 
@@ -60,8 +65,15 @@ def check_blocks(folder, required, files):
             if parsed[name][block] != canonical:
                 diff = "".join(difflib.unified_diff(canonical.splitlines(True), parsed[name][block].splitlines(True),
                                                     owners[0], name))  # fmt: skip
-                raise AssertionError(f"[shared:{block}] differs between {owners[0]} and {name}:\n{diff}")
-    for name, found in parsed.items():  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
+                raise AssertionError(
+                    f"[shared:{block}] differs between {owners[0]} and {name}:\n{diff}"
+                )
+    for (
+        name,
+        found,
+    ) in (
+        parsed.items()
+    ):  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
         for block in found:
             assert block in required, f"{name} has [shared:{block}], which REQUIRED does not list"
 
@@ -95,8 +107,14 @@ def replace_block(path, block, body):
 
 def committed_blocks(folder, name):
     """The blocks of a script as last committed, or None outside a git checkout."""
-    shown = subprocess.run(["git", "-C", str(folder), "show", f"HEAD:{name}"], capture_output=True, text=True)
-    return {match["name"]: match["body"] for match in BLOCK.finditer(shown.stdout)} if shown.returncode == 0 else None
+    shown = subprocess.run(
+        ["git", "-C", str(folder), "show", f"HEAD:{name}"], capture_output=True, text=True
+    )
+    return (
+        {match["name"]: match["body"] for match in BLOCK.finditer(shown.stdout)}
+        if shown.returncode == 0
+        else None
+    )
 
 
 def write(source, folder=REPO, required=REQUIRED):
@@ -104,7 +122,10 @@ def write(source, folder=REPO, required=REQUIRED):
     only where it is still the committed version: a copy edited too is refused for every script, and reported."""
     committed = committed_blocks(folder, source)
     if committed is None:
-        print(f"refused: {folder} is not a git checkout, so an edit cannot be told from an old copy", file=sys.stderr)
+        print(
+            f"refused: {folder} is not a git checkout, so an edit cannot be told from an old copy",
+            file=sys.stderr,
+        )
         return False
     copied, refused = [], []
     for block, owners in required.items():
@@ -115,9 +136,13 @@ def write(source, folder=REPO, required=REQUIRED):
         stale = [name for name, body in others.items() if body != edited]
         if not stale:
             continue
-        second = [name for name in stale if others[name] != base]  # neither the edit nor the committed version
+        second = [
+            name for name in stale if others[name] != base
+        ]  # neither the edit nor the committed version
         if second:
-            refused.append(f"[shared:{block}] of {', '.join(second)} was edited too (or is missing): merge by hand")
+            refused.append(
+                f"[shared:{block}] of {', '.join(second)} was edited too (or is missing): merge by hand"
+            )
             continue
         for name in stale:
             replace_block(Path(folder) / name, block, edited)
@@ -145,30 +170,57 @@ def test_write_copies_an_edit_and_refuses_to_overwrite_a_second_one(tmp_path, ca
     replace_block(tmp_path / "a.py", "demo", body.replace("1", "3"))  # two edits, a.py's and c.py's
     replace_block(tmp_path / "c.py", "demo", body.replace("1", "4"))
     assert not write("a.py", tmp_path, required)
-    assert "return 4" in (tmp_path / "c.py").read_text() and "return 2" in (tmp_path / "b.py").read_text()
+    assert (
+        "return 4" in (tmp_path / "c.py").read_text()
+        and "return 2" in (tmp_path / "b.py").read_text()
+    )
     assert "[shared:demo] of c.py was edited too" in capsys.readouterr().err
-    replace_block(tmp_path / "b.py", "demo", body.replace("1", "5"))  # two owners, both edited: the other edit is kept
-    assert not write("a.py", tmp_path, {"demo": ["a.py", "b.py"]}) and "return 5" in (tmp_path / "b.py").read_text()
+    replace_block(
+        tmp_path / "b.py", "demo", body.replace("1", "5")
+    )  # two owners, both edited: the other edit is kept
+    assert (
+        not write("a.py", tmp_path, {"demo": ["a.py", "b.py"]})
+        and "return 5" in (tmp_path / "b.py").read_text()
+    )
 
 
 def sizes():
     """A markdown table: each script's lines, its plumbing blocks, its algorithm blocks, and the rest (its own code)."""
-    plumbing = ["args-common", "replay-buffer", "seeding", "evaluation", "episode-start", "episode-end"]
-    print("| script | lines | plumbing blocks | shared algorithm blocks | its own code, Args and main block |")
+    plumbing = [
+        "args-common",
+        "replay-buffer",
+        "seeding",
+        "evaluation",
+        "episode-start",
+        "episode-end",
+    ]
+    print(
+        "| script | lines | plumbing blocks | shared algorithm blocks | its own code, Args and main block |"
+    )
     print("|-|-|-|-|-|")
     for name in ALL:
         text = (REPO / name).read_text()
         total = text.count("\n")
-        found = {block: body.count("\n") + 2 for block, body in blocks(REPO / name).items()}  # with the two markers
+        found = {
+            block: body.count("\n") + 2 for block, body in blocks(REPO / name).items()
+        }  # with the two markers
         shared_plumbing = sum(lines for block, lines in found.items() if block in plumbing)
         algorithm = sum(lines for block, lines in found.items() if block not in plumbing)
-        print(f"| {name} | {total:,} | {shared_plumbing:,} | {algorithm:,} | {total - shared_plumbing - algorithm:,} |")
+        print(
+            f"| {name} | {total:,} | {shared_plumbing:,} | {algorithm:,} | {total - shared_plumbing - algorithm:,} |"
+        )
 
 
 if __name__ == "__main__" and "--write" in sys.argv:
-    source = sys.argv[sys.argv.index("--write") + 1] if sys.argv.index("--write") + 1 < len(sys.argv) else None
+    source = (
+        sys.argv[sys.argv.index("--write") + 1]
+        if sys.argv.index("--write") + 1 < len(sys.argv)
+        else None
+    )
     if source not in ALL:
-        print(f"error: --write needs the script you edited, one of {', '.join(ALL)}", file=sys.stderr)
+        print(
+            f"error: --write needs the script you edited, one of {', '.join(ALL)}", file=sys.stderr
+        )
         sys.exit(2)
     sys.exit(0 if write(source) else 1)
 if __name__ == "__main__" and "--sizes" in sys.argv:

@@ -6,7 +6,14 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import SKILL_TINY, check_resume_at_an_episode_end, import_script, only_run, read_scalars, run_script
+from conftest import (
+    SKILL_TINY,
+    check_resume_at_an_episode_end,
+    import_script,
+    only_run,
+    read_scalars,
+    run_script,
+)
 
 import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
@@ -46,7 +53,9 @@ def test_mismatched_skill_checkpoint_is_refused(datasets, supe_run, tmp_path):
              (["--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], "--skill-horizon", 2], "skill_horizon=2"),
              (["--env", "pointmaze-umaze-v2", "--dataset-id", datasets["pointmaze_id"]], "another maze")]  # fmt: skip
     for flags, message in cases:
-        result = run_script("supe.py", *TINY, *flags, "--skill-checkpoint", skills, cwd=tmp_path, check=False)
+        result = run_script(
+            "supe.py", *TINY, *flags, "--skill-checkpoint", skills, cwd=tmp_path, check=False
+        )
         assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
         assert message in result.stderr and str(skills) in result.stderr
 
@@ -61,10 +70,12 @@ def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
     run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     resumed_dir = only_run(tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(resumed_dir)
-    assert [s for s, _ in resumed["offline/recon_loss"]] == [60] and resumed["offline/recon_loss"] == full[
+    assert [s for s, _ in resumed["offline/recon_loss"]] == [60] and resumed[
         "offline/recon_loss"
-    ][-1:]
-    skills = [torch.load(d / "skills.pt", weights_only=True)["skills"] for d in (full_dir, resumed_dir)]
+    ] == full["offline/recon_loss"][-1:]
+    skills = [
+        torch.load(d / "skills.pt", weights_only=True)["skills"] for d in (full_dir, resumed_dir)
+    ]
     assert all(torch.equal(skills[0][key], skills[1][key]) for key in skills[0])
 
 
@@ -78,7 +89,9 @@ def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path)
     run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(only_run(tmp_path / "resumed"))
     for tag in [tag for tag in full if tag.startswith("losses/")]:
-        assert [v for v in full[tag] if v[0] > 200] == resumed[tag], tag  # logged at 200: before the checkpoint
+        assert [v for v in full[tag] if v[0] > 200] == resumed[tag], (
+            tag
+        )  # logged at 200: before the checkpoint
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
@@ -106,7 +119,9 @@ def test_evaluation_does_not_shift_the_training_rng(datasets, supe_run, tmp_path
 
 
 def test_bad_horizon_and_the_kl_variant(datasets, supe_run, tmp_path):
-    result = run_script("supe.py", "--env", "antmaze-tiny-v0", "--skill-horizon", 3, cwd=tmp_path, check=False)
+    result = run_script(
+        "supe.py", "--env", "antmaze-tiny-v0", "--skill-horizon", 3, cwd=tmp_path, check=False
+    )
     assert result.returncode == 2 and "does not divide the episode length 100" in result.stderr
     run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, "--prior-kl-coef", 0.1,
                "--skill-checkpoint", supe_run / "skills.pt", cwd=tmp_path / "kl")  # fmt: skip
@@ -116,16 +131,33 @@ def test_bad_horizon_and_the_kl_variant(datasets, supe_run, tmp_path):
 
 def test_seed_reproducible(datasets, tmp_path):
     for name in ("a", "b"):
-        run_script("supe.py", "--env", "antmaze-tiny-v0", "--dataset-id", datasets["antmaze_id"], *TINY, cwd=tmp_path / name)
+        run_script(
+            "supe.py",
+            "--env",
+            "antmaze-tiny-v0",
+            "--dataset-id",
+            datasets["antmaze_id"],
+            *TINY,
+            cwd=tmp_path / name,
+        )
     first, second = (read_scalars(only_run(tmp_path / name)) for name in ("a", "b"))
-    tags = [tag for tag in first if tag.startswith(("losses/", "offline/recon", "offline/kl", "eval/"))]
+    tags = [
+        tag for tag in first if tag.startswith(("losses/", "offline/recon", "offline/kl", "eval/"))
+    ]
     assert tags and all(first[tag] == second[tag] for tag in tags)
 
 
 def test_segment_starts_respect_episode_ends():
     ends = np.zeros(12, dtype=bool)
     ends[[4, 11]] = True  # episodes 0..4 and 5..11
-    assert supe.segment_starts(ends, 4).tolist() == [0, 1, 5, 6, 7, 8]  # 1..4 ends exactly at the episode end
+    assert supe.segment_starts(ends, 4).tolist() == [
+        0,
+        1,
+        5,
+        6,
+        7,
+        8,
+    ]  # 1..4 ends exactly at the episode end
     assert supe.segment_starts(ends, 1).tolist() == list(range(12))
     assert supe.segment_starts(ends, 2).tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9, 10]
 
@@ -134,7 +166,12 @@ def test_pretraining_batches_are_distinct_and_uniform():
     torch.manual_seed(0)
     for n, k in [(10, 10), (10, 9), (1_000_000, 256)]:
         chosen = supe.draw_distinct(n, k)
-        assert len(chosen) == k and len(chosen.unique()) == k and 0 <= chosen.min() and chosen.max() < n
+        assert (
+            len(chosen) == k
+            and len(chosen.unique()) == k
+            and 0 <= chosen.min()
+            and chosen.max() < n
+        )
     counts = torch.zeros(6)
     for _ in range(6000):  # 3 of 6 items: each is in a subset with probability 1/2
         counts[supe.draw_distinct(6, 3)] += 1
@@ -151,15 +188,22 @@ def test_pretraining_refuses_data_without_a_segment(capsys):
     args = supe.Args(skill_horizon=4)
     vae = supe.SkillVAE(3, 2, 16, 8, 4)
     with pytest.raises(SystemExit) as exit_info:
-        supe.pretrain_skills(vae, None, np.zeros(0, dtype=np.int64), args, "unused", torch.device("cpu"))
-    assert exit_info.value.code == 2 and "no 4-step segment inside one episode" in capsys.readouterr().err
+        supe.pretrain_skills(
+            vae, None, np.zeros(0, dtype=np.int64), args, "unused", torch.device("cpu")
+        )
+    assert (
+        exit_info.value.code == 2
+        and "no 4-step segment inside one episode" in capsys.readouterr().err
+    )
 
 
 def tiny_dataset():
     rng = np.random.default_rng(0)
     n, obs_dim = 10, 3
     observations = rng.standard_normal((n, obs_dim)).astype(np.float32)
-    next_observations = np.concatenate([observations[1:], rng.standard_normal((1, obs_dim))]).astype(np.float32)
+    next_observations = np.concatenate(
+        [observations[1:], rng.standard_normal((1, obs_dim))]
+    ).astype(np.float32)
     terminals = np.zeros(n, dtype=bool)
     terminals[6] = True  # an episode that ends at a terminal state at step 6
     ends = terminals.copy()
@@ -175,12 +219,22 @@ def test_relabelled_transition():
     dataset, horizon = tiny_dataset(), 4
     vae = supe.SkillVAE(3, 2, 16, 5, horizon)
     starts = supe.segment_starts(dataset.episode_ends, horizon)
-    assert starts.tolist() == [0, 1, 2, 3]  # 4..6 would cross the terminal episode end at 6; 7.. leave the data
+    assert starts.tolist() == [
+        0,
+        1,
+        2,
+        3,
+    ]  # 4..6 would cross the terminal episode end at 6; 7.. leave the data
     hl = supe.relabel_segments(dataset, starts, vae, horizon, 0.99, "cpu")
     k = list(starts).index(3)  # the segment 3..6 ends in the terminal state
     index = torch.arange(3, 7)
-    mean, _ = vae.encoder(torch.as_tensor(dataset.observations[index])[None], torch.as_tensor(dataset.actions[index])[None])
-    np.testing.assert_allclose(hl["actions"][k], torch.tanh(mean)[0].clamp(-1 + 1e-5, 1 - 1e-5).detach().numpy(), atol=1e-6)
+    mean, _ = vae.encoder(
+        torch.as_tensor(dataset.observations[index])[None],
+        torch.as_tensor(dataset.actions[index])[None],
+    )
+    np.testing.assert_allclose(
+        hl["actions"][k], torch.tanh(mean)[0].clamp(-1 + 1e-5, 1 - 1e-5).detach().numpy(), atol=1e-6
+    )
     np.testing.assert_array_equal(hl["observations"][k], dataset.observations[3])
     np.testing.assert_array_equal(hl["next_observations"][k], dataset.next_observations[6])  # s_t+H
     assert hl["rewards"][k] == pytest.approx(-(1 + 0.99 + 0.99**2) + 0.0)
@@ -198,7 +252,13 @@ class ScriptedEnv:
         self.actions.append(action)
         self.t += 1
         reached = self.t - 1 == self.goal_at
-        return np.full(4, float(self.t), dtype=np.float32), float(reached), reached, False, {"success": reached}
+        return (
+            np.full(4, float(self.t), dtype=np.float32),
+            float(reached),
+            reached,
+            False,
+            {"success": reached},
+        )
 
 
 def test_meta_step_discounts_and_stops_at_termination():
@@ -207,12 +267,16 @@ def test_meta_step_discounts_and_stops_at_termination():
     vae = supe.SkillVAE(4, 2, 16, 3, 4)
     obs, skill = np.zeros(4, dtype=np.float32), torch.zeros(1, 3)
     env = ScriptedEnv(goal_at=99)
-    next_obs, reward, terminated, _, _, steps, positions = supe.run_skill(env, vae.act, obs, skill, task, 4, 0.99, "cpu")
+    next_obs, reward, terminated, _, _, steps, positions = supe.run_skill(
+        env, vae.act, obs, skill, task, 4, 0.99, "cpu"
+    )
     assert steps == 4 and len(env.actions) == 4 and next_obs[0] == 4.0 and not terminated
     assert reward == pytest.approx(-(1 + 0.99 + 0.99**2 + 0.99**3))
     assert all(np.abs(a).max() <= 1.0 for a in env.actions)  # decoder samples clipped to [-1, 1]
     env = ScriptedEnv(goal_at=1)
-    _, reward, terminated, _, info, steps, positions = supe.run_skill(env, vae.act, obs, skill, task, 4, 0.99, "cpu")
+    _, reward, terminated, _, info, steps, positions = supe.run_skill(
+        env, vae.act, obs, skill, task, 4, 0.99, "cpu"
+    )
     assert steps == 2 and terminated and info["success"] and len(positions) == 2
     assert reward == pytest.approx(-1.0 + 0.99 * 0.0)  # only the executed steps count
 
@@ -227,17 +291,25 @@ def test_vae_loss_terms_and_gradients():
     mean_q, log_var_q = vae.encoder(observations, actions)
     skill = mean_q + (0.5 * log_var_q).exp() * torch.randn_like(mean_q)
     mean_a, log_std_a = vae.decoder(torch.cat([observations, skill[:, None].expand(-1, 4, -1)], -1))
-    expected_recon = -torch.distributions.Normal(mean_a, log_std_a.exp()).log_prob(actions).sum(-1).mean()
+    expected_recon = (
+        -torch.distributions.Normal(mean_a, log_std_a.exp()).log_prob(actions).sum(-1).mean()
+    )
     posterior = torch.distributions.Normal(mean_q, (0.5 * log_var_q).exp())
     prior_mean, prior_log_std = vae.prior(observations[:, 0])
-    expected_kl = torch.distributions.kl_divergence(posterior, torch.distributions.Normal(prior_mean, prior_log_std.exp()))
+    expected_kl = torch.distributions.kl_divergence(
+        posterior, torch.distributions.Normal(prior_mean, prior_log_std.exp())
+    )
     assert recon.item() == pytest.approx(expected_recon.item(), rel=1e-5)
     assert kl.item() == pytest.approx(expected_kl.sum(-1).mean().item(), rel=1e-5)
     assert loss.item() == pytest.approx(recon.item() + 0.1 * kl.item(), rel=1e-5)
     loss.backward()
-    assert vae.prior.mean.weight.grad.abs().sum() > 0  # the prior trains through the KL (no stop-gradient)
+    assert (
+        vae.prior.mean.weight.grad.abs().sum() > 0
+    )  # the prior trains through the KL (no stop-gradient)
     hidden = vae.encoder.gru.bias_hh_l0.shape[0] // 3
-    assert vae.encoder.gru.bias_hh_l0.grad[: 2 * hidden].abs().sum() == 0  # flax's GRU has no r/z recurrent bias
+    assert (
+        vae.encoder.gru.bias_hh_l0.grad[: 2 * hidden].abs().sum() == 0
+    )  # flax's GRU has no r/z recurrent bias
 
 
 def test_prior_kl_actor_loss():
@@ -245,12 +317,16 @@ def test_prior_kl_actor_loss():
     prior = supe.GaussianMLP(3, 4, 16)
     agent = supe.RLPDAgent(3, 4, 16, 2, 0.05)
     obs = torch.randn(6, 3)
-    loss, _ = supe.kl_actor_loss_fn(prior, coef=0.5)(agent.actor, agent.critic, obs, torch.tensor(0.05))
+    loss, _ = supe.kl_actor_loss_fn(prior, coef=0.5)(
+        agent.actor, agent.critic, obs, torch.tensor(0.05)
+    )
     mean, log_std = agent.actor(obs)
     prior_mean, prior_log_std = prior(obs)
     kl = torch.distributions.kl_divergence(torch.distributions.Normal(mean, log_std.exp()),
                                            torch.distributions.Normal(prior_mean, prior_log_std.exp())).sum(-1)  # fmt: skip
     # the Q term uses a fresh policy sample, so compare the KL part through a critic that returns zero
     zero_critic = lambda obs, actions: torch.zeros(2, obs.shape[0])  # noqa: E731
-    loss, _ = supe.kl_actor_loss_fn(prior, coef=0.5)(agent.actor, zero_critic, obs, torch.tensor(0.05))
+    loss, _ = supe.kl_actor_loss_fn(prior, coef=0.5)(
+        agent.actor, zero_critic, obs, torch.tensor(0.05)
+    )
     assert loss.item() == pytest.approx(0.5 * kl.mean().item(), rel=1e-5)

@@ -23,7 +23,10 @@ def make_dataset(dataset_id, seed, tmp_path):
 def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets, tmp_path):
     import minari
 
-    first, second = make_dataset("test/gen/a-v0", 0, tmp_path), make_dataset("test/gen/b-v0", 0, tmp_path)
+    first, second = (
+        make_dataset("test/gen/a-v0", 0, tmp_path),
+        make_dataset("test/gen/b-v0", 0, tmp_path),
+    )
     other = make_dataset("test/gen/c-v0", 1, tmp_path)
     np.testing.assert_array_equal(first.observations, second.observations)
     np.testing.assert_array_equal(first.actions, second.actions)
@@ -42,12 +45,22 @@ def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets
     infos = episodes[0].infos
     assert infos["goal"].shape == (1001, 2) and infos["success"].shape == (1001,)
     np.testing.assert_array_equal(infos["success"][1:], episodes[0].rewards > 0)
-    switches = np.flatnonzero((infos["goal"][1:] != infos["goal"][:-1]).any(1))  # goal[t + 1] differs from goal[t]
-    assert len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()  # when reached
-    assert (episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]).all()  # stale (P6)
-    cells = set(zip(*tasks.maze_cell_of(tasks.TASKS["pointmaze-umaze-v2"], first.observations[:, :2])))
+    switches = np.flatnonzero(
+        (infos["goal"][1:] != infos["goal"][:-1]).any(1)
+    )  # goal[t + 1] differs from goal[t]
+    assert (
+        len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()
+    )  # when reached
+    assert (
+        episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]
+    ).all()  # stale (P6)
+    cells = set(
+        zip(*tasks.maze_cell_of(tasks.TASKS["pointmaze-umaze-v2"], first.observations[:, :2]))
+    )
     assert cells == {(1, 1), (1, 2), (1, 3), (2, 3), (3, 1), (3, 2), (3, 3)}
-    eval_env = dataset.recover_environment(eval_env=True).unwrapped  # the task's start and goal, ending at the goal
+    eval_env = dataset.recover_environment(
+        eval_env=True
+    ).unwrapped  # the task's start and goal, ending at the goal
     assert eval_env.continuing_task is False and eval_env.maze.maze_map[3][1] == "g"
 
 
@@ -61,7 +74,9 @@ def test_planner_waypoints_follow_the_maze():
     # the U maze: from (1,1) the way to (3,1) goes right first, not through the wall below
     assert planner.cell_of(planner.waypoint(start, goal)) == (1, 2)
     assert planner.cell_of(planner.waypoint(planner.centre_of((2, 3)), goal)) == (3, 3)
-    np.testing.assert_allclose(planner.waypoint(planner.centre_of((3, 1)), goal), goal)  # the final leg: the goal itself
+    np.testing.assert_allclose(
+        planner.waypoint(planner.centre_of((3, 1)), goal), goal
+    )  # the final leg: the goal itself
 
 
 def load_tool(name):
@@ -84,43 +99,68 @@ def test_runner_expands_skips_and_resumes(tmp_path):
             "--methods", "Online=explore_baseline.py", f"--extra={TINY_EXPLORE}"]  # fmt: skip
     args = runner.tyro.cli(runner.Args, args=base)
     runs = runner.expand(args)
-    two_methods = runner.tyro.cli(runner.Args, args=[*base, "--methods", "A=supe.py", "B=hilp_offline.py"])
-    assert [(r.method, r.seed) for r in runner.expand(two_methods)] == [("A", 1), ("B", 1), ("A", 2), ("B", 2)]
+    two_methods = runner.tyro.cli(
+        runner.Args, args=[*base, "--methods", "A=supe.py", "B=hilp_offline.py"]
+    )
+    assert [(r.method, r.seed) for r in runner.expand(two_methods)] == [
+        ("A", 1),
+        ("B", 1),
+        ("A", 2),
+        ("B", 2),
+    ]
     assert [(r.method, r.task, r.seed) for r in runs] == [
         ("Online", "pointmaze-tiny-v0", 1),
         ("Online", "pointmaze-tiny-v0", 2),
     ]
     assert runs[0].argv[:5] == ["explore_baseline.py", "--env", "pointmaze-tiny-v0", "--seed", "1"]
     assert "--checkpoint-frequency" in runs[0].argv and runs[0].state() == "pending"
-    templated = runner.tyro.cli(runner.Args, args=[*base, "--methods", "S=supe.py --skill-checkpoint skills/{task}/{seed}.pt"])
+    templated = runner.tyro.cli(
+        runner.Args,
+        args=[*base, "--methods", "S=supe.py --skill-checkpoint skills/{task}/{seed}.pt"],
+    )
     assert os.path.abspath("skills/pointmaze-tiny-v0/2.pt") in runner.expand(templated)[1].argv
     command = [sys.executable, str(REPO / "tools" / "benchmark.py"), *base, "--workers", "2"]
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert all(r.state() == "done" for r in runs) and (out / "Online" / "pointmaze-tiny-v0" / "seed1" / "command.txt").exists()
+    assert (
+        all(r.state() == "done" for r in runs)
+        and (out / "Online" / "pointmaze-tiny-v0" / "seed1" / "command.txt").exists()
+    )
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
     assert "2 runs, 2 done, 0 to run" in again.stdout
     # an interrupted run: no `done` marker but a checkpoint -> the runner resumes it with --resume
     (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "done").unlink()
     assert runs[1].state() == "resumable"
     subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, check=True)
-    first, resumed = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
+    first, resumed = (
+        (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text().splitlines()
+    )
     assert "--resume" not in first and resumed == first + f" --resume {runs[1].checkpoint()}"
     assert runs[1].state() == "done" and (out / "Online" / "method.txt").read_text() == "Online\n"
     # each start records the code that ran it: the checkout's commit, marked if a tracked file was changed
-    git = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+    git = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True
+    )
     changed = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
                              capture_output=True, text=True).stdout.strip()  # fmt: skip
-    version = git.stdout.strip() + (" with uncommitted changes" if changed else "") if git.returncode == 0 else "unknown"
+    version = (
+        git.stdout.strip() + (" with uncommitted changes" if changed else "")
+        if git.returncode == 0
+        else "unknown"
+    )
     code = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "code.txt").read_text().splitlines()
     assert len(code) == 2 and all(line.startswith(version) for line in code), code
     # the same folders with other flags: refused with one line, nothing reruns; another checkpoint frequency is fine
     commands = (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text()
     changed = subprocess.run([*command[:-2], f"--extra={TINY_EXPLORE} --learning-starts 50"], cwd=tmp_path,
                              capture_output=True, text=True)  # fmt: skip
-    assert changed.returncode == 2 and "2 run folders were started with other flags" in changed.stderr
+    assert (
+        changed.returncode == 2 and "2 run folders were started with other flags" in changed.stderr
+    )
     assert (out / "Online" / "pointmaze-tiny-v0" / "seed2" / "command.txt").read_text() == commands
-    same = subprocess.run([*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True)
+    same = subprocess.run(
+        [*command, "--checkpoint-frequency", "50"], cwd=tmp_path, capture_output=True, text=True
+    )
     assert same.returncode == 0 and "2 runs, 2 done, 0 to run" in same.stdout
 
 
@@ -128,13 +168,25 @@ def test_runner_reports_a_failure_and_starts_a_run_that_never_logged_again(tmp_p
     out = tmp_path / "sweep"
     base = [sys.executable, str(REPO / "tools" / "benchmark.py"), "--out", str(out), "--tasks", "pointmaze-tiny-v0",
             "--seeds", "1", "--checkpoint-frequency", "100", "--methods", "Online=explore_baseline.py"]  # fmt: skip
-    bad = subprocess.run([*base, f"--extra={TINY_EXPLORE} --gamma 2"], cwd=tmp_path, capture_output=True, text=True)
+    bad = subprocess.run(
+        [*base, f"--extra={TINY_EXPLORE} --gamma 2"], cwd=tmp_path, capture_output=True, text=True
+    )
     assert bad.returncode == 1 and "start Online pointmaze-tiny-v0 seed 1" in bad.stdout
-    assert "FAILED Online pointmaze-tiny-v0 seed 1 (exit 2" in bad.stdout and "--gamma 2.0 is outside" in bad.stdout
-    fixed = subprocess.run([*base, f"--extra={TINY_EXPLORE}"], cwd=tmp_path, capture_output=True, text=True)
-    assert fixed.returncode == 0 and "done  Online pointmaze-tiny-v0 seed 1" in fixed.stdout, fixed.stdout + fixed.stderr
+    assert (
+        "FAILED Online pointmaze-tiny-v0 seed 1 (exit 2" in bad.stdout
+        and "--gamma 2.0 is outside" in bad.stdout
+    )
+    fixed = subprocess.run(
+        [*base, f"--extra={TINY_EXPLORE}"], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert fixed.returncode == 0 and "done  Online pointmaze-tiny-v0 seed 1" in fixed.stdout, (
+        fixed.stdout + fixed.stderr
+    )
     folder = out / "Online" / "pointmaze-tiny-v0" / "seed1"
-    assert "--gamma" not in (folder / "command.txt").read_text() and (folder / "failed_start_log.txt").exists()
+    assert (
+        "--gamma" not in (folder / "command.txt").read_text()
+        and (folder / "failed_start_log.txt").exists()
+    )
 
 
 def test_runner_makes_path_flags_absolute(tmp_path, monkeypatch):
@@ -143,7 +195,10 @@ def test_runner_makes_path_flags_absolute(tmp_path, monkeypatch):
     args = runner.tyro.cli(runner.Args, args=["--methods", "S=supe.py --skill-checkpoint skills/{seed}.pt",
                                               "--extra=--dataset-path=data/d.hdf5 --exp-name x"])  # fmt: skip
     argv = runner.expand(args)[0].argv
-    assert str(tmp_path / "skills" / "1.pt") in argv and f"--dataset-path={tmp_path / 'data' / 'd.hdf5'}" in argv
+    assert (
+        str(tmp_path / "skills" / "1.pt") in argv
+        and f"--dataset-path={tmp_path / 'data' / 'd.hdf5'}" in argv
+    )
     assert argv[argv.index("--exp-name") + 1] == "x"
 
 
@@ -154,7 +209,10 @@ def test_runner_submits_through_submitit(tmp_path):
                "--local-executor"]  # fmt: skip
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "submitted 1 runs" in result.stdout and (out / "Online" / "pointmaze-tiny-v0" / "seed3" / "done").exists()
+    assert (
+        "submitted 1 runs" in result.stdout
+        and (out / "Online" / "pointmaze-tiny-v0" / "seed3" / "done").exists()
+    )
 
 
 def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
@@ -163,7 +221,9 @@ def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
     writer = SummaryWriter(str(folder / "runs" / "fake"))
     for index, value in enumerate(successes):
         writer.add_scalar("eval/success_rate", value, index * 1000)
-        if coverage is not None and index < len(coverage):  # beside each evaluation, as the scripts log it on mazes
+        if coverage is not None and index < len(
+            coverage
+        ):  # beside each evaluation, as the scripts log it on mazes
             writer.add_scalar("charts/coverage", coverage[index], index * 1000)
     if first_goal is not None:
         writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
@@ -175,7 +235,10 @@ def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
 def test_report_on_a_fake_sweep(tmp_path):
     sweep = tmp_path / "sweep"
     # 7 evaluations (env steps 0..6000); Slow's third seed never reaches the goal: censored at 6000
-    curves = {"Fast": ([0, 0.5, 1, 1, 1, 1, 1.0], [1000, 1100, 1200]), "Slow": ([0, 0, 0, 0, 0, 0, 0.5], [5000, 5200, None])}
+    curves = {
+        "Fast": ([0, 0.5, 1, 1, 1, 1, 1.0], [1000, 1100, 1200]),
+        "Slow": ([0, 0, 0, 0, 0, 0, 0.5], [5000, 5200, None]),
+    }
     for task, shift in (("task-a", 0.0), ("task-b", -0.5)):
         for method, (success, goals) in curves.items():
             for seed, goal in enumerate(goals):
@@ -185,18 +248,30 @@ def test_report_on_a_fake_sweep(tmp_path):
                 coverage = coverage[:5] if (method, seed) == ("Slow", 1) else coverage
                 coverage = coverage if task == "task-a" or (method, seed) == ("Fast", 0) else None
                 folder = sweep / method / task / f"seed{seed}"
-                write_fake_run(folder, np.clip(np.array(success) + shift, 0, 1), goal, coverage=coverage)
-    write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)  # still running: left out
-    (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")  # the runner's label of the folder Slow
+                write_fake_run(
+                    folder, np.clip(np.array(success) + shift, 0, 1), goal, coverage=coverage
+                )
+    write_fake_run(
+        sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False
+    )  # still running: left out
+    (sweep / "Slow" / "method.txt").write_text(
+        "Slow w/ Data\n"
+    )  # the runner's label of the folder Slow
     for code_file in sweep.glob("*/*/seed*/"):
         (code_file / "code.txt").write_text(("c" if code_file.name == "seed9" else "a") * 40 + "\n")
-    (sweep / "Slow" / "task-b" / "seed2" / "code.txt").write_text("a" * 40 + "\n" + "b" * 40 + " with uncommitted changes\n")
+    (sweep / "Slow" / "task-b" / "seed2" / "code.txt").write_text(
+        "a" * 40 + "\n" + "b" * 40 + " with uncommitted changes\n"
+    )
     (sweep / "Slow" / "task-b" / "seed1" / "code.txt").write_text("unknown (not a git checkout)\n")
     out = tmp_path / "out"
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "200"]
-    subprocess.run([*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True
+    )
     table = (out / "first_goal.md").read_text()
-    assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table  # Fast bold; Slow censored
+    assert (
+        "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table
+    )  # Fast bold; Slow censored
     # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
     assert (
         "; code: aaaaaaaaaa (11 runs), bbbbbbbbbb with uncommitted changes (1 run), unknown (not a git checkout) (1 run)."
@@ -206,11 +281,19 @@ def test_report_on_a_fake_sweep(tmp_path):
     assert (
         "| Fast | 0.75 [" in aggregate and "| Slow w/ Data | 0.25 [" in aggregate
     )  # IQM of finals {1, 0.5} x 3 and {0.5, 0} x 3
-    assert aggregate.startswith("`") and f"report.py --bootstrap 200 --sweep {sweep} --out {out}`" in aggregate
+    assert (
+        aggregate.startswith("`")
+        and f"report.py --bootstrap 200 --sweep {sweep} --out {out}`" in aggregate
+    )
     assert "12 runs; 1 unfinished left out: Fast/task-a/seed9" in aggregate.splitlines()[0]
     improvement = (out / "probability_of_improvement.md").read_text()
-    assert "| Fast | - | 1.00 [1.00, 1.00] |" in improvement and "| Slow w/ Data | 0.00 [0.00, 0.00] | - |" in improvement
-    assert (out / "task-a.png").stat().st_size > 1000 and (out / "performance_profile.png").stat().st_size > 1000
+    assert (
+        "| Fast | - | 1.00 [1.00, 1.00] |" in improvement
+        and "| Slow w/ Data | 0.00 [0.00, 0.00] | - |" in improvement
+    )
+    assert (out / "task-a.png").stat().st_size > 1000 and (
+        out / "performance_profile.png"
+    ).stat().st_size > 1000
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 3 * 7
     assert (
@@ -222,46 +305,78 @@ def test_report_on_a_fake_sweep(tmp_path):
     coverage = (out / "coverage.md").read_text()
     assert "| task-a | 0.50 [" in coverage and "| 0.18 [" in coverage and "| task-b" not in coverage
     assert "Left out, as some of their runs logged no coverage: task-b." in coverage
-    assert (out / "task-a_coverage.png").stat().st_size > 1000 and not (out / "task-b_coverage.png").exists()
+    assert (out / "task-a_coverage.png").stat().st_size > 1000 and not (
+        out / "task-b_coverage.png"
+    ).exists()
     # the committed summary.csv alone gives the same aggregates as the runs
     again = tmp_path / "again"
-    subprocess.run([*report, "--summary", str(out / "summary.csv"), "--out", str(again)], check=True, capture_output=True)
+    subprocess.run(
+        [*report, "--summary", str(out / "summary.csv"), "--out", str(again)],
+        check=True,
+        capture_output=True,
+    )
     for name in ("aggregate.md", "probability_of_improvement.md"):
-        assert (again / name).read_text().split("\n", 1)[1] == (out / name).read_text().split("\n", 1)[1]
+        assert (again / name).read_text().split("\n", 1)[1] == (out / name).read_text().split(
+            "\n", 1
+        )[1]
 
 
 def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_outputs(tmp_path):
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "50"]
     out, user_file = tmp_path / "out", tmp_path / "out" / "notes_coverage.png"
 
-    def sweep_and_report(name, tasks, coverage_in, partly):  # partly: seed 0 of the other tasks logs coverage
+    def sweep_and_report(
+        name, tasks, coverage_in, partly
+    ):  # partly: seed 0 of the other tasks logs coverage
         for task in tasks:
             for seed in (0, 1):
                 logs = task in coverage_in or (partly and seed == 0)
                 folder = tmp_path / name / "M" / task / f"seed{seed}"
                 write_fake_run(folder, [0, 1], 1000, coverage=[0, 0.5] if logs else None)
-        subprocess.run([*report, "--sweep", str(tmp_path / name), "--out", str(out)], check=True, capture_output=True)
+        subprocess.run(
+            [*report, "--sweep", str(tmp_path / name), "--out", str(out)],
+            check=True,
+            capture_output=True,
+        )
 
     sweep_and_report("first", ("task-a", "task-b"), ("task-a", "task-b"), partly=False)
-    user_file.write_bytes(b"not the report's")  # a file of the user's, named as a report might name one
+    user_file.write_bytes(
+        b"not the report's"
+    )  # a file of the user's, named as a report might name one
     sweep_and_report("second", ("task-b",), (), partly=True)
-    assert {path.name for path in out.glob("*.png")} == {"task-b.png", "performance_profile.png", "notes_coverage.png"}
+    assert {path.name for path in out.glob("*.png")} == {
+        "task-b.png",
+        "performance_profile.png",
+        "notes_coverage.png",
+    }
     assert user_file.read_bytes() == b"not the report's"
-    coverage = (out / "coverage.md").read_text()  # rewritten: it names the task left out, and has no table
-    assert "Left out, as some of their runs logged no coverage: task-b." in coverage and "| task-a" not in coverage
+    coverage = (
+        out / "coverage.md"
+    ).read_text()  # rewritten: it names the task left out, and has no table
+    assert (
+        "Left out, as some of their runs logged no coverage: task-b." in coverage
+        and "| task-a" not in coverage
+    )
     assert "No task has coverage in every run." in coverage
-    sweep_and_report("third", ("task-b",), (), partly=False)  # no run logs coverage: no coverage.md at all
+    sweep_and_report(
+        "third", ("task-b",), (), partly=False
+    )  # no run logs coverage: no coverage.md at all
     assert not (out / "coverage.md").exists() and (out / "task-b.png").exists()
 
 
 def write_summary(path, rows):
     header = "method,task,seed,final_success,mean_success,first_goal_env_step,env_steps"
-    path.write_text("\n".join([header, *(f"{m},{t},{s},{final},{final / 2},,1000" for m, t, s, final in rows)]) + "\n")
+    path.write_text(
+        "\n".join([header, *(f"{m},{t},{s},{final},{final / 2},,1000" for m, t, s, final in rows)])
+        + "\n"
+    )
 
 
 def test_report_rebuilds_the_aggregates_from_a_summary(tmp_path):
     # B's task-b lacks seed 3, and its rows are out of seed order: each task keeps its seeds 1 and 2
-    rows = [("A", "task-a", s, 1.0) for s in (1, 2, 3)] + [("A", "task-b", s, v) for s, v in ((1, 0.5), (2, 0.5), (3, 0.0))]
+    rows = [("A", "task-a", s, 1.0) for s in (1, 2, 3)] + [
+        ("A", "task-b", s, v) for s, v in ((1, 0.5), (2, 0.5), (3, 0.0))
+    ]
     rows += [("B", "task-a", 3, 1.0), ("B", "task-a", 1, 0.2), ("B", "task-a", 2, 0.4)]
     rows += [("B", "task-b", 2, 0.8), ("B", "task-b", 1, 0.6)]
     write_summary(tmp_path / "summary.csv", rows)
@@ -277,7 +392,10 @@ def test_report_rebuilds_the_aggregates_from_a_summary(tmp_path):
     ]
     aggregate = (out / "aggregate.md").read_text()
     assert aggregate.splitlines()[0] == f"`{shlex.join(['python', *command[1:]])}`: 11 runs."
-    assert "B has uneven seeds per task (task-a 3, task-b 2): each task is scored on its 2 lowest-numbered seeds." in aggregate
+    assert (
+        "B has uneven seeds per task (task-a 3, task-b 2): each task is scored on its 2 lowest-numbered seeds."
+        in aggregate
+    )
     # IQMs (not means): A of {1, 1, 1, 0.5, 0.5, 0}; B of {0.2, 0.4, 0.6, 0.8} (0.6 if B's seed 3 on task-a, 1.0, were kept)
     assert "| A | 0.75 [" in aggregate and "| 0.38 [" in aggregate and "| 6 |" in aggregate
     assert "| B | 0.50 [" in aggregate and "| 0.25 [" in aggregate and "| 4 |" in aggregate
@@ -287,7 +405,9 @@ def test_report_rebuilds_the_aggregates_from_a_summary(tmp_path):
     assert (out / "performance_profile.png").stat().st_size > 1000
     broken = tmp_path / "broken.csv"
     broken.write_text("method,task,seed,final_success\nA,task-a,1,1.0\n")
-    result = subprocess.run([*command[:3], str(broken), "--out", str(tmp_path / "none")], capture_output=True, text=True)
+    result = subprocess.run(
+        [*command[:3], str(broken), "--out", str(tmp_path / "none")], capture_output=True, text=True
+    )
     assert result.returncode == 1 and result.stderr.strip().splitlines() == [
         f"error: {broken} lacks the column(s) mean_success, first_goal_env_step, env_steps: not a summary.csv of this report"
     ]
@@ -296,25 +416,45 @@ def test_report_rebuilds_the_aggregates_from_a_summary(tmp_path):
 
 def test_stratified_bootstrap_resamples_within_tasks():
     report = load_tool("report")
-    point, interval = report.interval_estimates({"m": np.stack([np.ones(5), np.zeros(5)], 1)}, report.iqm, 200, 0)
-    assert point["m"].tolist() == [0.5] and interval["m"].ravel().tolist() == [0.5, 0.5]  # each task keeps its 5 seeds
-    point, interval = report.interval_estimates({"m": np.array([[0.0, 1.0, 0.5, 0.2]]).T}, report.iqm, 500, 0)
+    point, interval = report.interval_estimates(
+        {"m": np.stack([np.ones(5), np.zeros(5)], 1)}, report.iqm, 200, 0
+    )
+    assert point["m"].tolist() == [0.5] and interval["m"].ravel().tolist() == [
+        0.5,
+        0.5,
+    ]  # each task keeps its 5 seeds
+    point, interval = report.interval_estimates(
+        {"m": np.array([[0.0, 1.0, 0.5, 0.2]]).T}, report.iqm, 500, 0
+    )
     assert interval["m"][0, 0] < point["m"][0] < interval["m"][1, 0]
     assert report.iqm(np.array([[0, 1, 2, 3, 4, 5, 6, 100]]).T).tolist() == [np.mean([2, 3, 4, 5])]
     scores = {"m": np.random.default_rng(0).random((10, 3))}
-    first, again, other = (report.interval_estimates(scores, report.iqm, 300, seed)[1]["m"] for seed in (0, 0, 1))
-    assert np.array_equal(first, again) and not np.array_equal(first, other)  # --seed fixes the resamples
+    first, again, other = (
+        report.interval_estimates(scores, report.iqm, 300, seed)[1]["m"] for seed in (0, 0, 1)
+    )
+    assert np.array_equal(first, again) and not np.array_equal(
+        first, other
+    )  # --seed fixes the resamples
 
 
 def test_report_probability_of_improvement_over_the_shared_tasks():
     report = load_tool("report")
-    better, worse = [0.6, 0.7, 0.8], [0.1, 0.3]  # every run of one above every run of the other; seed counts may differ
-    scores = {"A": {"t1": better, "t2": better}, "B": {"t1": worse, "t2": worse}, "C": {"t1": better, "t3": worse}}
+    better, worse = (
+        [0.6, 0.7, 0.8],
+        [0.1, 0.3],
+    )  # every run of one above every run of the other; seed counts may differ
+    scores = {
+        "A": {"t1": better, "t2": better},
+        "B": {"t1": worse, "t2": worse},
+        "C": {"t1": better, "t3": worse},
+    }
     estimates = report.probabilities_of_improvement(scores, 200, 0)
     assert estimates["A", "B"] == (1.0, 1.0, 1.0) and estimates["B", "A"] == (0.0, 0.0, 0.0)
     # A and C share only t1, where they score alike: a tie is 1/2
     assert estimates["A", "C"][0] == 0.5 and estimates["C", "B"] == (1.0, 1.0, 1.0)
-    p, low, high = report.probabilities_of_improvement({"A": {"t": better}, "B": {"t": [0.65, 0.75]}}, 500, 0)["A", "B"]
+    p, low, high = report.probabilities_of_improvement(
+        {"A": {"t": better}, "B": {"t": [0.65, 0.75]}}, 500, 0
+    )["A", "B"]
     assert p == pytest.approx(3 / 6) and low < p < high
     assert ("B", "B") not in estimates and len(estimates) == 6
 
@@ -324,23 +464,46 @@ def test_seeds_are_aligned_by_env_step_not_by_index():
 
     # a skill method's evals land a few steps past each multiple of 1000; seed 2 lacks the one near 2000
     def run(seed, steps, success):
-        return {"method": "S", "task": "t", "seed": seed, "steps": np.array(steps), "success": np.array(success)}
+        return {
+            "method": "S",
+            "task": "t",
+            "seed": seed,
+            "steps": np.array(steps),
+            "success": np.array(success),
+        }
 
-    runs = [run(1, [0, 1002, 2001, 3003], [0, 0.1, 0.2, 0.3]), run(2, [0, 1000, 3001], [0, 0.5, 0.9])]
+    runs = [
+        run(1, [0, 1002, 2001, 3003], [0, 0.1, 0.2, 0.3]),
+        run(2, [0, 1000, 3001], [0, 0.5, 0.9]),
+    ]
     steps, success = report.align_seeds(runs)
     assert steps.tolist() == [0, 1001, 3002] and success.tolist() == [[0, 0.1, 0.3], [0, 0.5, 0.9]]
     # a final eval off the grid (total 10,000 steps, evals every 3,000) keeps its own point
-    steps, success = report.align_seeds([run(1, [0, 3000, 6000, 9000, 10000], [0, 0.1, 0.2, 0.3, 0.4])] * 2)
-    assert steps.tolist() == [0, 3000, 6000, 9000, 10000] and success[1].tolist() == [0, 0.1, 0.2, 0.3, 0.4]
+    steps, success = report.align_seeds(
+        [run(1, [0, 3000, 6000, 9000, 10000], [0, 0.1, 0.2, 0.3, 0.4])] * 2
+    )
+    assert steps.tolist() == [0, 3000, 6000, 9000, 10000] and success[1].tolist() == [
+        0,
+        0.1,
+        0.2,
+        0.3,
+        0.4,
+    ]
 
 
 def test_identical_censored_samples_tie_with_the_best():
     report = load_tool("report")
-    censored = np.array([50_000.0, 50_000.0, 50_000.0])  # no spread: Welch's t-test is undefined (nan)
+    censored = np.array(
+        [50_000.0, 50_000.0, 50_000.0]
+    )  # no spread: Welch's t-test is undefined (nan)
     assert not report.differs(censored, censored.copy())
     assert report.differs(censored, np.array([1_000.0, 1_000.0, 1_000.0]))
-    assert report.differs(np.array([5_000.0, 5_100.0, 5_200.0]), np.array([1_000.0, 1_100.0, 1_200.0]))
-    assert not report.differs(np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0]))
+    assert report.differs(
+        np.array([5_000.0, 5_100.0, 5_200.0]), np.array([1_000.0, 1_100.0, 1_200.0])
+    )
+    assert not report.differs(
+        np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0])
+    )
 
 
 def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():
@@ -350,11 +513,17 @@ def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():
         return [{"first_goal": goal, "length": length} for goal in first_goals]
 
     rng = np.random.default_rng(0)
-    finished = {("A", "t"): runs("A", 30_000, 32_000), ("B", "t"): runs("B", None, None)}  # B never: 150k, a bound
+    finished = {
+        ("A", "t"): runs("A", 30_000, 32_000),
+        ("B", "t"): runs("B", None, None),
+    }  # B never: 150k, a bound
     row = report.first_goal_table(finished, ["A", "B"], ["t"], 100, rng)[-1]
     assert row.startswith("| t | **31,000 [") and "| >150,000 [150,000, 150,000] |" in row
     # B still running at 15k env steps without a goal: it may yet beat A or not, so the row ranks nobody
-    running = {("A", "t"): runs("A", 30_000, 32_000), ("B", "t"): runs("B", None, None, length=15_000)}
+    running = {
+        ("A", "t"): runs("A", 30_000, 32_000),
+        ("B", "t"): runs("B", None, None, length=15_000),
+    }
     row = report.first_goal_table(running, ["A", "B"], ["t"], 100, rng)[-1]
     assert "**" not in row and ">15,000" in row
 
@@ -362,7 +531,9 @@ def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():
 def import_probe():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("hilp_skill_probe", REPO / "benchmark" / "hilp_skill_probe.py")
+    spec = importlib.util.spec_from_file_location(
+        "hilp_skill_probe", REPO / "benchmark" / "hilp_skill_probe.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -422,12 +593,21 @@ def test_hilp_probe_end_to_end(datasets, tmp_path):
                     "40", "--hilp-batch-size", "64", "--hilp-hidden-dim", "16", "--total-timesteps", "0"], check=True,
                    cwd=tmp_path, capture_output=True)  # fmt: skip
     (skills,) = tmp_path.glob("runs/*/skills.pt")
-    probe, out = [sys.executable, str(REPO / "benchmark" / "hilp_skill_probe.py")], tmp_path / "probe.md"
+    probe, out = (
+        [sys.executable, str(REPO / "benchmark" / "hilp_skill_probe.py")],
+        tmp_path / "probe.md",
+    )
     subprocess.run([*probe, "--env", "pointmaze-umaze-v2", *data, "--skill-checkpoints", str(skills), "--num-pairs", "300",
                     "--num-episodes", "1", "--out", str(out)], check=True, cwd=tmp_path, capture_output=True)  # fmt: skip
-    rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| ") and "---" not in line]
+    rows = [
+        line.split("|")[1:-1]
+        for line in out.read_text().splitlines()
+        if line.startswith("| ") and "---" not in line
+    ]
     assert [row[0].strip() for row in rows[1:]] == ["untrained", str(skills)]
-    assert all(-1 <= float(row[1]) <= 1 and all(0 <= float(x) <= 1 for x in row[2:]) for row in rows[1:])
+    assert all(
+        -1 <= float(row[1]) <= 1 and all(0 <= float(x) <= 1 for x in row[2:]) for row in rows[1:]
+    )
     wrong_maze = subprocess.run(
         [*probe, "--env", "pointmaze-medium-v2", *data, "--skill-checkpoints", str(skills)],
         cwd=tmp_path,
@@ -440,14 +620,20 @@ def test_hilp_probe_end_to_end(datasets, tmp_path):
 def test_constant_push_reaches_a_goal_straight_ahead_and_not_one_behind():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("constant_push", REPO / "benchmark" / "constant_push.py")
+    spec = importlib.util.spec_from_file_location(
+        "constant_push", REPO / "benchmark" / "constant_push.py"
+    )
     constant_push = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(constant_push)
     task = tasks.TASKS["pointmaze-tiny-v0"]  # the goal is the cell right of the start
     reached = constant_push.push(task, np.array([1.0, 0.0], np.float32), seed=0)
     assert reached is not None and 1 < reached < task.max_episode_steps
-    assert constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None  # into the wall behind
-    assert constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None  # across the corridor
+    assert (
+        constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None
+    )  # into the wall behind
+    assert (
+        constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None
+    )  # across the corridor
 
 
 def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):
@@ -458,12 +644,27 @@ def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):
         writer.add_scalar("eval/success_rate", 0.5, 100)
         writer.close()
         (tmp_path / "runs" / name / "command.txt").write_text(f"python {script} --exp-name try1\n")
-    plot = [sys.executable, str(REPO / "tools" / "plot_runs.py"), "--out", str(tmp_path / "out" / "plot")]
-    mixed = subprocess.run([*plot, "--groups", f"SUPE={tmp_path}/runs/*try1*"], capture_output=True, text=True)
-    assert mixed.returncode == 2 and "matches runs of explore_baseline.py and supe.py" in mixed.stderr
+    plot = [
+        sys.executable,
+        str(REPO / "tools" / "plot_runs.py"),
+        "--out",
+        str(tmp_path / "out" / "plot"),
+    ]
+    mixed = subprocess.run(
+        [*plot, "--groups", f"SUPE={tmp_path}/runs/*try1*"], capture_output=True, text=True
+    )
+    assert (
+        mixed.returncode == 2 and "matches runs of explore_baseline.py and supe.py" in mixed.stderr
+    )
     for groups in (["SUPE"], [f"SUPE={tmp_path}/nothing*"]):
         bad = subprocess.run([*plot, "--groups", *groups], capture_output=True, text=True)
-        assert bad.returncode == 2 and bad.stderr.startswith("error: ") and "Traceback" not in bad.stderr
+        assert (
+            bad.returncode == 2
+            and bad.stderr.startswith("error: ")
+            and "Traceback" not in bad.stderr
+        )
     assert not (tmp_path / "out").exists()
-    one = subprocess.run([*plot, "--groups", f"SUPE={tmp_path}/runs/a*"], capture_output=True, text=True)
+    one = subprocess.run(
+        [*plot, "--groups", f"SUPE={tmp_path}/runs/a*"], capture_output=True, text=True
+    )
     assert one.returncode == 0 and (tmp_path / "out" / "plot.png").exists(), one.stderr

@@ -95,7 +95,9 @@ class Run:
 
     def never_logged(self):
         """It was started (so it has a command.txt) but failed before it opened its run folder: a bad flag."""
-        return not glob.glob(os.path.join(self.folder, "runs", "*")) and not os.path.exists(os.path.join(self.folder, "done"))
+        return not glob.glob(os.path.join(self.folder, "runs", "*")) and not os.path.exists(
+            os.path.join(self.folder, "done")
+        )
 
     def checkpoint(self):
         found = sorted(glob.glob(os.path.join(self.folder, "runs", "*", "checkpoint.pt")))
@@ -136,7 +138,9 @@ def expand(args):
             for method in args.methods:
                 label, command = method.split("=", 1)
                 script, *flags = shlex.split(command)
-                folder = os.path.join(args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}")
+                folder = os.path.join(
+                    args.out, label.replace(" ", "_").replace("/", "_"), task, f"seed{seed}"
+                )
                 flags_of_run = absolute_paths(flag.format(task=task, seed=seed) for flag in flags)
                 extra = absolute_paths(shlex.split(args.extra))
                 argv = [script, "--env", task, "--seed", str(seed), *flags_of_run, *extra]
@@ -149,8 +153,12 @@ def code_version():
     """The commit of the scripts' checkout, marked when a file it tracks was changed since."""
     git = ["git", "-C", str(REPO)]
     try:
-        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        changes = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+        commit = subprocess.run(
+            [*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        changes = subprocess.run(
+            [*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+        )
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
     return commit + (" with uncommitted changes" if changes.stdout.strip() else "")
@@ -162,21 +170,32 @@ def execute(run, threads_per_run=1):
     if run.never_logged():  # an earlier start failed before logging: this start is the run's first
         for name in ("command.txt", "code.txt", "log.txt"):
             if os.path.exists(os.path.join(run.folder, name)):
-                os.replace(os.path.join(run.folder, name), os.path.join(run.folder, f"failed_start_{name}"))
+                os.replace(
+                    os.path.join(run.folder, name), os.path.join(run.folder, f"failed_start_{name}")
+                )
     argv = [sys.executable, str(REPO / run.argv[0]), *run.argv[1:]]
     checkpoint = run.checkpoint()
     if checkpoint:
         argv += ["--resume", os.path.abspath(checkpoint)]
-    with open(os.path.join(run.folder, "command.txt"), "a") as file:  # the first line is the original command
+    with open(
+        os.path.join(run.folder, "command.txt"), "a"
+    ) as file:  # the first line is the original command
         file.write(shlex.join(argv) + "\n")
     with open(os.path.join(run.folder, "code.txt"), "a") as file:
         file.write(code_version() + "\n")
-    Path(run.folder, "..", "..", "method.txt").write_text(run.method + "\n")  # the label, for the report's legend
+    Path(run.folder, "..", "..", "method.txt").write_text(
+        run.method + "\n"
+    )  # the label, for the report's legend
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
-    print(f"start {run.method} {run.task} seed {run.seed}" + (" (resuming)" if checkpoint else ""), flush=True)
+    print(
+        f"start {run.method} {run.task} seed {run.seed}" + (" (resuming)" if checkpoint else ""),
+        flush=True,
+    )
     start = time.time()
     with open(os.path.join(run.folder, "log.txt"), "a") as log:
-        code = subprocess.run(argv, cwd=run.folder, stdout=log, stderr=subprocess.STDOUT, env=environment).returncode
+        code = subprocess.run(
+            argv, cwd=run.folder, stdout=log, stderr=subprocess.STDOUT, env=environment
+        ).returncode
     took = f"{(time.time() - start) / 60:.1f} min"
     if code == 0:
         Path(run.folder, "done").write_text("")
@@ -184,7 +203,9 @@ def execute(run, threads_per_run=1):
     else:
         tail = Path(run.folder, "log.txt").read_text(errors="replace").splitlines()[-10:]
         lines = "\n".join(f"    {line}" for line in tail)
-        print(f"FAILED {run.method} {run.task} seed {run.seed} (exit {code}, {took}): {run.folder}/log.txt ends\n{lines}")
+        print(
+            f"FAILED {run.method} {run.task} seed {run.seed} (exit {code}, {took}): {run.folder}/log.txt ends\n{lines}"
+        )
     return code
 
 
@@ -203,7 +224,10 @@ if __name__ == "__main__":
             print(f'error: --methods {method!r} is not "label=script [flags]"', file=sys.stderr)
             sys.exit(2)
         if not (REPO / shlex.split(command)[0]).is_file():
-            print(f"error: --methods {label}: no script {shlex.split(command)[0]} in {REPO}", file=sys.stderr)
+            print(
+                f"error: --methods {label}: no script {shlex.split(command)[0]} in {REPO}",
+                file=sys.stderr,
+            )
             sys.exit(2)
     runs = expand(args)
     changed = [run.folder for run in runs if run.changed()]
@@ -230,7 +254,9 @@ if __name__ == "__main__":
                                        gpus_per_node=args.slurm_gpus_per_task, slurm_partition=args.slurm_partition,
                                        slurm_array_parallelism=args.slurm_parallelism)  # fmt: skip
         jobs = executor.map_array(execute, todo, [args.threads_per_run] * len(todo))
-        print(f"submitted {len(jobs)} runs: {', '.join(str(job.job_id) for job in jobs[:5])}{' ...' if len(jobs) > 5 else ''}")
+        print(
+            f"submitted {len(jobs)} runs: {', '.join(str(job.job_id) for job in jobs[:5])}{' ...' if len(jobs) > 5 else ''}"
+        )
         if args.local_executor:
             codes = [job.result() for job in jobs]
             sys.exit(max(codes))
@@ -238,5 +264,8 @@ if __name__ == "__main__":
     with ThreadPoolExecutor(args.workers) as pool:
         codes = list(pool.map(lambda run: execute(run, args.threads_per_run), todo))
     failed = [run.folder for run, code in zip(todo, codes) if code != 0]
-    print(f"{len(todo) - len(failed)} runs finished" + (f", {len(failed)} failed: {', '.join(failed)}" if failed else ""))
+    print(
+        f"{len(todo) - len(failed)} runs finished"
+        + (f", {len(failed)} failed: {', '.join(failed)}" if failed else "")
+    )
     sys.exit(1 if failed else 0)

@@ -39,14 +39,18 @@ class Args:
 
 def walking(actor, args, noise):
     """(speed along the commanded direction in m/s, fraction fallen, fraction flipped) over --episodes episodes."""
-    settings = trainer.Args(eval_episodes=args.episodes, episode_length=1000, direction_interval=100)
+    settings = trainer.Args(
+        eval_episodes=args.episodes, episode_length=1000, direction_interval=100
+    )
     return trainer.evaluate(actor, settings, noise, seed=args.seed)
 
 
 def maze_quality(env_name, args, noise):
     """What --episodes 1000-step episodes of tools/make_maze_dataset.py's own collection would hold."""
     steps = args.episodes * 1000
-    settings = generator.Args(env=env_name, num_steps=steps, action_noise=noise, expert=args.expert, seed=args.seed)
+    settings = generator.Args(
+        env=env_name, num_steps=steps, action_noise=noise, expert=args.expert, seed=args.seed
+    )
     return generator.collect_ant(settings, generator.TASKS[env_name], progress=False)[2]
 
 
@@ -60,10 +64,14 @@ if __name__ == "__main__":
     for noise in (0.0, args.noise):
         speed, fallen, flipped = walking(controller.actor, args, noise)
         walked = f"{speed:.2f} m/s; episodes ended early (torso left [0.2, 1] m) {fallen:.0%}, ever flipped {flipped:.0%}"
-        lines.append(f"| walking along a commanded direction (new every 100 steps) | {noise} | {walked} |")
+        lines.append(
+            f"| walking along a commanded direction (new every 100 steps) | {noise} | {walked} |"
+        )
         for maze in ("antmaze-medium-diverse-v2", "antmaze-large-diverse-v2"):
             summary = generator.quality_summary(maze_quality(maze, args, noise))
-            lines.append(f"| {maze.split('-')[1]} maze, the data generator's episodes (diverse goals) | {noise} | {summary} |")
+            lines.append(
+                f"| {maze.split('-')[1]} maze, the data generator's episodes (diverse goals) | {noise} | {summary} |"
+            )
         print("\n".join(lines[-3:]), flush=True)
     table = "\n".join(lines)
     if args.out:

@@ -134,15 +134,21 @@ class AntController:
 
     def __init__(self, path):
         repo_relative = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", path)
-        path = path if os.path.isfile(path) or os.path.isabs(path) else repo_relative  # the committed expert, from anywhere
+        path = (
+            path if os.path.isfile(path) or os.path.isabs(path) else repo_relative
+        )  # the committed expert, from anywhere
         if not os.path.isfile(path):
-            fail(f"--expert {path} does not exist: train it with tools/train_ant_expert.py (its actor.pt)")
+            fail(
+                f"--expert {path} does not exist: train it with tools/train_ant_expert.py (its actor.pt)"
+            )
         try:
             saved = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as error:
             fail(f"--expert {path} is not readable ({type(error).__name__})")
         if saved.get("kind") == "ant_expert_sac":  # a checkpoint of a training in progress
-            weights = {k[len("actor.") :]: v for k, v in saved["agent"].items() if k.startswith("actor.")}
+            weights = {
+                k[len("actor.") :]: v for k, v in saved["agent"].items() if k.startswith("actor.")
+            }
             obs_dim, action_dim, hidden_dim = 29, 8, saved["args"]["hidden_dim"]
         elif saved.get("kind") == "ant_expert_actor":
             weights, obs_dim, action_dim, hidden_dim = (
@@ -158,7 +164,9 @@ class AntController:
 
     def act(self, obs, waypoint):
         direction = waypoint - obs[:2]
-        return self.actor.act(np.concatenate([obs[2:], direction / (np.linalg.norm(direction) + 1e-6)]))
+        return self.actor.act(
+            np.concatenate([obs[2:], direction / (np.linalg.norm(direction) + 1e-6)])
+        )
 
 
 def ant_state(env):
@@ -172,7 +180,13 @@ def make_collection_env(task, episode_length):
     layout = [[1 if cell == 1 else 0 for cell in row] for row in task.maze_map]
     if task.domain == "antmaze":  # the D4RL ant, whose goals the collection loop sets itself
         return gym.wrappers.TimeLimit(D4RLAntMaze(layout, continuing=True), episode_length)
-    return gym.make(task.gym_id, maze_map=layout, continuing_task=True, reset_target=True, max_episode_steps=episode_length)
+    return gym.make(
+        task.gym_id,
+        maze_map=layout,
+        continuing_task=True,
+        reset_target=True,
+        max_episode_steps=episode_length,
+    )
 
 
 def make_eval_env_spec(task):
@@ -199,12 +213,16 @@ def print_progress(args, index, num_episodes, start, goals_reached):
     if (index + 1) % max(1, num_episodes // 20) == 0 or index == num_episodes - 1:
         done_steps = min((index + 1) * args.episode_length, args.num_steps)
         elapsed = time.time() - start
-        print(f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals")
+        print(
+            f"{done_steps:,}/{args.num_steps:,} steps, {done_steps / elapsed:,.0f} steps/s, {goals_reached:,} goals"
+        )
 
 
 def collect(args, task):
     env = make_collection_env(task, args.episode_length)
-    planner = WaypointPlanner(task.maze_map, scale=env.unwrapped.maze.maze_size_scaling)  # AntMaze: 4 m cells
+    planner = WaypointPlanner(
+        task.maze_map, scale=env.unwrapped.maze.maze_size_scaling
+    )  # AntMaze: 4 m cells
     controller = PointController(args.kp, args.kd)
     rng = np.random.default_rng(args.seed)
     num_episodes = -(-args.num_steps // args.episode_length)
@@ -223,7 +241,9 @@ def collect(args, task):
         for t in range(steps):
             goal = infos["goal"][t] = env.unwrapped.goal.copy()
             action = controller.act(obs, planner.waypoint(obs["achieved_goal"], goal))
-            actions[t] = np.clip(action + args.action_noise * rng.standard_normal(actions.shape[1:]), -1.0, 1.0)
+            actions[t] = np.clip(
+                action + args.action_noise * rng.standard_normal(actions.shape[1:]), -1.0, 1.0
+            )
             obs, rewards[t], _, _, _ = env.step(actions[t])
             # not info["success"]: in continuing mode the env tests it against the next goal, already switched
             infos["success"][t + 1] = np.linalg.norm(obs["achieved_goal"] - goal) <= 0.45
@@ -231,7 +251,11 @@ def collect(args, task):
             for key, value in obs.items():
                 observations[key][t + 1] = value
         infos["goal"][steps] = env.unwrapped.goal
-        episodes.append(episode_buffer(index, args.seed * 1_000_003 + index, observations, actions, list(rewards), infos))
+        episodes.append(
+            episode_buffer(
+                index, args.seed * 1_000_003 + index, observations, actions, list(rewards), infos
+            )
+        )
         print_progress(args, index, num_episodes, start, goals_reached)
     return env, episodes
 
@@ -243,15 +267,29 @@ def collect_ant(args, task, progress=True):
     planner = WaypointPlanner(task.maze_map, scale=4.0, d4rl_frame=True)
     controller = AntController(args.expert)
     rng = np.random.default_rng(args.seed)
-    free_cells = [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
-    goal_cells = free_cells if args.goals == "diverse" else [free_cells[k] for k in rng.choice(len(free_cells), 4, False)]
+    free_cells = [
+        (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
+    ]
+    goal_cells = (
+        free_cells
+        if args.goals == "diverse"
+        else [free_cells[k] for k in rng.choice(len(free_cells), 4, False)]
+    )
 
     def new_goal():  # as D4RLAntMaze: the cell centre plus U(0, 1) + U(0, 0.5) per coordinate
         cell = goal_cells[rng.integers(len(goal_cells))]
         return planner.centre_of(cell) + rng.uniform(0, 1, 2) + rng.uniform(0, 0.5, 2)
 
     num_episodes = -(-args.num_steps // args.episode_length)
-    episodes, start, goals_reached, first_goals, fallen, flipped, visited = [], time.time(), 0, 0, 0, 0, set()
+    episodes, start, goals_reached, first_goals, fallen, flipped, visited = (
+        [],
+        time.time(),
+        0,
+        0,
+        0,
+        0,
+        set(),
+    )
     for index in range(num_episodes):
         steps = min(args.episode_length, args.num_steps - index * args.episode_length)
         goals_before = goals_reached
@@ -279,13 +317,23 @@ def collect_ant(args, task, progress=True):
         first_goals += goals_reached > goals_before
         episodes.append(
             episode_buffer(
-                index, args.seed * 1_000_003 + index, observations, actions, list(infos["success"][1:].astype(float)), infos
+                index,
+                args.seed * 1_000_003 + index,
+                observations,
+                actions,
+                list(infos["success"][1:].astype(float)),
+                infos,
             )
         )
         if progress:
             print_progress(args, index, num_episodes, start, goals_reached)
     cells_visited = len(visited & set(free_cells))
-    quality = dict(episodes=num_episodes, cells_visited=cells_visited, free_cells=len(free_cells), fallen=fallen)
+    quality = dict(
+        episodes=num_episodes,
+        cells_visited=cells_visited,
+        free_cells=len(free_cells),
+        fallen=fallen,
+    )
     quality.update(goals_reached=goals_reached, first_goals=first_goals, flipped=flipped)
     return env, episodes, quality
 
@@ -318,8 +366,12 @@ if __name__ == "__main__":
     else:
         args.action_noise = 0.5 if args.action_noise is None else args.action_noise
         dataset_id = args.dataset_id or f"local/{task.domain}/{maze}-planner-v0"
-    root = os.path.abspath(os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets")))
-    os.environ["MINARI_DATASETS_PATH"] = root  # minari 0.5.4 doubles a relative root when it writes the data file
+    root = os.path.abspath(
+        os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
+    )
+    os.environ["MINARI_DATASETS_PATH"] = (
+        root  # minari 0.5.4 doubles a relative root when it writes the data file
+    )
     try:  # before minutes of collection, not after
         os.makedirs(root, exist_ok=True)
         tempfile.TemporaryFile(dir=root).close()
@@ -327,18 +379,24 @@ if __name__ == "__main__":
         fail(f"cannot write datasets under {root} ({error.strerror}); set MINARI_DATASETS_PATH")
     torch.set_num_threads(1)  # one small forward pass per step: more threads only contend
     if task.domain == "antmaze":
-        AntController(args.expert)  # a missing or foreign expert is refused before anything is collected
+        AntController(
+            args.expert
+        )  # a missing or foreign expert is refused before anything is collected
     import minari
 
     if dataset_id in minari.list_local_datasets():
         if not args.overwrite:
             fail(f"{dataset_id} exists under {root}; pass --overwrite to replace it")
         minari.delete_dataset(dataset_id)
-    if task.domain == "antmaze":  # the D4RL ant's env is not registered: the dataset carries its spaces instead
+    if (
+        task.domain == "antmaze"
+    ):  # the D4RL ant's env is not registered: the dataset carries its spaces instead
         env, episodes, quality = collect_ant(args, task)
         summary = quality_summary(quality)
         spaces = dict(observation_space=env.observation_space, action_space=env.action_space)
-        algorithm = f"BFS waypoint planner + directional SAC ant expert ({args.expert}), D4RL ant and frame"
+        algorithm = (
+            f"BFS waypoint planner + directional SAC ant expert ({args.expert}), D4RL ant and frame"
+        )
     else:
         env, episodes = collect(args, task)
         spaces, summary = dict(env=env.spec, eval_env=make_eval_env_spec(task)), ""

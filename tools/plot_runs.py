@@ -40,7 +40,10 @@ def read_scalars(run_dir):
 
     accumulator = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     accumulator.Reload()
-    return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+    return {
+        tag: [(event.step, event.value) for event in accumulator.Scalars(tag)]
+        for tag in accumulator.Tags()["scalars"]
+    }
 
 
 def fail(message):
@@ -70,7 +73,9 @@ def read_groups(args):
             fail(f"--groups {label}: no run folder matches {pattern!r}")
         scripts = sorted({script_of(run) for run in runs} - {None})
         if len(scripts) > 1:  # --exp-name can give two methods' runs alike names
-            fail(f"--groups {label}: {pattern!r} matches runs of {' and '.join(scripts)}; narrow the glob to one method")
+            fail(
+                f"--groups {label}: {pattern!r} matches runs of {' and '.join(scripts)}; narrow the glob to one method"
+            )
         groups[label] = {run: read_scalars(run) for run in runs}
         missing = [run for run, scalars in groups[label].items() if args.tag not in scalars]
         if missing:
@@ -109,7 +114,13 @@ if __name__ == "__main__":
             ]
         common = min(len(steps) for steps, _ in curves)
         mean = np.mean([values[:common] for _, values in curves], axis=0)
-        axis.plot(curves[0][0][:common], mean, color=color, linewidth=2, label=f"{label} (mean of {len(runs)})")
+        axis.plot(
+            curves[0][0][:common],
+            mean,
+            color=color,
+            linewidth=2,
+            label=f"{label} (mean of {len(runs)})",
+        )
     axis.set_xlabel("env steps")
     axis.set_ylabel(args.tag)
     axis.set_ylim(-0.05, 1.05)

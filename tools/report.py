@@ -47,7 +47,15 @@ from rliable import library as rly
 from rliable import metrics
 from scipy import stats
 
-SUMMARY_COLUMNS = ["method", "task", "seed", "final_success", "mean_success", "first_goal_env_step", "env_steps"]
+SUMMARY_COLUMNS = [
+    "method",
+    "task",
+    "seed",
+    "final_success",
+    "mean_success",
+    "first_goal_env_step",
+    "env_steps",
+]
 
 
 @dataclass
@@ -76,10 +84,15 @@ def read_scalars(run_dir):
     # (and then replayed) is dropped: wanted, and tensorboard's warning about it would only mislead
     tensorboard_logger = logging.getLogger("tensorboard")
     if not tensorboard_logger.filters:
-        tensorboard_logger.addFilter(lambda record: "likely caused by a TensorFlow restart" not in record.getMessage())
+        tensorboard_logger.addFilter(
+            lambda record: "likely caused by a TensorFlow restart" not in record.getMessage()
+        )
     accumulator = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     accumulator.Reload()
-    return {tag: [(event.step, event.value) for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+    return {
+        tag: [(event.step, event.value) for event in accumulator.Scalars(tag)]
+        for tag in accumulator.Tags()["scalars"]
+    }
 
 
 def load_sweep(sweep, include_unfinished=False):
@@ -93,16 +106,24 @@ def load_sweep(sweep, include_unfinished=False):
             unfinished.append(os.path.relpath(seed_dir, sweep))
             continue
         method, task = seed_dir.split(os.sep)[-3:-1]
-        label_file = os.path.join(sweep, method, "method.txt")  # the runner's label ("Online w/ HILP Skills")
+        label_file = os.path.join(
+            sweep, method, "method.txt"
+        )  # the runner's label ("Online w/ HILP Skills")
         method = Path(label_file).read_text().strip() if os.path.exists(label_file) else method
         scalars = read_scalars(run_dirs[-1])
-        code_file = os.path.join(seed_dir, "code.txt")  # the runner's record of the commits that ran it
+        code_file = os.path.join(
+            seed_dir, "code.txt"
+        )  # the runner's record of the commits that ran it
         if "eval/success_rate" not in scalars:
             continue
         steps, success = map(np.array, zip(*scalars["eval/success_rate"]))
         first_goal = scalars.get("charts/first_goal_env_step")
-        coverage = dict(scalars.get("charts/coverage", []))  # logged beside each evaluation on mazes
-        coverage = np.array([coverage.get(step, np.nan) for step in steps])  # NaN: not logged (yet) at that eval
+        coverage = dict(
+            scalars.get("charts/coverage", [])
+        )  # logged beside each evaluation on mazes
+        coverage = np.array(
+            [coverage.get(step, np.nan) for step in steps]
+        )  # NaN: not logged (yet) at that eval
         coverage = None if np.isnan(coverage).all() else coverage
         results.setdefault((method, task), []).append({
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
@@ -142,8 +163,12 @@ def align_seeds(runs, key="success"):
                              f"(every ~{spacing:g} steps): report runs made with the same --eval-frequency")  # fmt: skip
         columns.append(dict(zip(grid, zip(r["steps"], r[key]))))
     common = sorted(set.intersection(*(set(column) for column in columns)))
-    steps = np.array([[column[k][0] for k in common] for column in columns], dtype=float).reshape(len(runs), -1)
-    return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns]).reshape(len(runs), -1)
+    steps = np.array([[column[k][0] for k in common] for column in columns], dtype=float).reshape(
+        len(runs), -1
+    )
+    return steps.mean(0), np.array([[column[k][1] for k in common] for column in columns]).reshape(
+        len(runs), -1
+    )
 
 
 def first_goal_table(results, methods, tasks, resamples, rng):
@@ -175,13 +200,17 @@ def first_goal_table(results, methods, tasks, resamples, rng):
                 cells.append(text)
                 continue
             best_values = np.array([v for v, _ in samples[best]], dtype=float)
-            same_as_best = method == best or (len(values) > 1 and len(best_values) > 1 and not differs(values, best_values))
+            same_as_best = method == best or (
+                len(values) > 1 and len(best_values) > 1 and not differs(values, best_values)
+            )
             cells.append(f"**{text}**" if same_as_best else text)
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return lines
 
 
-def plot_task(task, results, methods, path, resamples, rng, key="success", label="eval success rate"):
+def plot_task(
+    task, results, methods, path, resamples, rng, key="success", label="eval success rate"
+):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -193,7 +222,9 @@ def plot_task(task, results, methods, path, resamples, rng, key="success", label
         if not runs:
             continue
         steps, values = align_seeds(runs, key)
-        logged = ~np.isnan(values).any(0)  # a point some seed has not logged (a live run's coverage) is dropped
+        logged = ~np.isnan(values).any(
+            0
+        )  # a point some seed has not logged (a live run's coverage) is dropped
         steps, values = steps[logged], values[:, logged]
         if not len(steps):
             continue
@@ -245,7 +276,9 @@ def read_summary(path):
         reader = csv.DictReader(file)
         missing = [column for column in SUMMARY_COLUMNS if column not in (reader.fieldnames or [])]
         if missing:
-            raise SystemExit(f"error: {path} lacks the column(s) {', '.join(missing)}: not a summary.csv of this report")
+            raise SystemExit(
+                f"error: {path} lacks the column(s) {', '.join(missing)}: not a summary.csv of this report"
+            )
         rows = [{"method": row["method"], "task": row["task"], "seed": int(row["seed"]),
                  "final_success": float(row["final_success"]), "mean_success": float(row["mean_success"]),
                  "first_goal_env_step": float(row["first_goal_env_step"]) if row["first_goal_env_step"] else None,
@@ -291,7 +324,9 @@ def uneven_seeds(scores):
             listed = ", ".join(f"{task} {count}" for task, count in counts.items())
             kept = min(counts.values())
             kept = f"{kept} lowest-numbered seeds" if kept > 1 else "lowest-numbered seed"
-            notes.append(f"{method} has uneven seeds per task ({listed}): each task is scored on its {kept}.")
+            notes.append(
+                f"{method} has uneven seeds per task ({listed}): each task is scored on its {kept}."
+            )
     return notes
 
 
@@ -315,11 +350,20 @@ def with_interval(point, interval):
 
 def aggregate_table(rows, resamples, seed):
     """Markdown rows: each method's IQM of the final success and of the mean success over the run, with CIs."""
-    final = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "final_success").items()}
-    average = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "mean_success").items()}
+    final = {
+        method: score_matrix(s, sorted(s))
+        for method, s in scores_by_task(rows, "final_success").items()
+    }
+    average = {
+        method: score_matrix(s, sorted(s))
+        for method, s in scores_by_task(rows, "mean_success").items()
+    }
     final_iqm, final_ci = interval_estimates(final, iqm, resamples, seed)
     average_iqm, average_ci = interval_estimates(average, iqm, resamples, seed)
-    lines = ["| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |", "|-|-|-|-|"]
+    lines = [
+        "| method | IQM final success [95% CI] | IQM mean success over the run [95% CI] | runs |",
+        "|-|-|-|-|",
+    ]
     for method in final:
         lines.append(f"| {method} | {with_interval(final_iqm[method], final_ci[method])} | "
                      f"{with_interval(average_iqm[method], average_ci[method])} | {final[method].size} |")  # fmt: skip
@@ -333,7 +377,9 @@ def probabilities_of_improvement(scores, resamples, seed):
         shared = sorted(set(scores[x]) & set(scores[y]))
         if shared:
             pairs[x, y] = [score_matrix(scores[x], shared), score_matrix(scores[y], shared)]
-    points, intervals = interval_estimates(pairs, metrics.probability_of_improvement, resamples, seed)
+    points, intervals = interval_estimates(
+        pairs, metrics.probability_of_improvement, resamples, seed
+    )
     estimates = {}
     for (x, y), point in points.items():
         low, high = np.ravel(intervals[x, y])
@@ -362,9 +408,14 @@ def plot_performance_profile(rows, methods, path, resamples, seed):
     import matplotlib.pyplot as plt
     from rliable import plot_utils
 
-    final = {method: score_matrix(s, sorted(s)) for method, s in scores_by_task(rows, "final_success").items()}
+    final = {
+        method: score_matrix(s, sorted(s))
+        for method, s in scores_by_task(rows, "final_success").items()
+    }
     thresholds = np.linspace(0, 1, 51)
-    np.random.seed(seed)  # as in interval_estimates: create_performance_profile takes no random state at all
+    np.random.seed(
+        seed
+    )  # as in interval_estimates: create_performance_profile takes no random state at all
     profiles, intervals = rly.create_performance_profile(final, thresholds, reps=resamples)
     figure, axis = plt.subplots(figsize=(8, 4))
     plot_utils.plot_performance_profiles(
@@ -400,7 +451,9 @@ def write_aggregates(rows, out, header, resamples, seed):
     for name, (description, table) in descriptions.items():
         paragraphs = [header, description, *(["\n".join(notes)] if notes else []), "\n".join(table)]
         Path(out, name).write_text("\n\n".join(paragraphs) + "\n")
-    plot_performance_profile(rows, methods, os.path.join(out, "performance_profile.png"), resamples, seed)
+    plot_performance_profile(
+        rows, methods, os.path.join(out, "performance_profile.png"), resamples, seed
+    )
     return aggregate, improvement
 
 
@@ -412,11 +465,16 @@ def code_versions(results):
             for version in run["code"]:
                 counts[version] = counts.get(version, 0) + 1
 
-    def short(version):  # a commit to its first 10 digits, keeping "with uncommitted changes"; "unknown (...)" as is
+    def short(
+        version,
+    ):  # a commit to its first 10 digits, keeping "with uncommitted changes"; "unknown (...)" as is
         commit, _, rest = version.partition(" ")
         return (commit[:10] if len(commit) == 40 else commit) + (f" {rest}" if rest else "")
 
-    listed = ", ".join(f"{short(version)} ({count} run{'s' * (count != 1)})" for version, count in sorted(counts.items()))
+    listed = ", ".join(
+        f"{short(version)} ({count} run{'s' * (count != 1)})"
+        for version, count in sorted(counts.items())
+    )
     return f"; code: {listed}" if listed else ""
 
 
@@ -428,9 +486,15 @@ def remove_stale_outputs(out, tasks, maze_tasks, coverage_md):
     if Path(out, "runs.csv").exists():
         with open(Path(out, "runs.csv"), newline="") as file:
             reader = csv.DictReader(file)
-            earlier_tasks = {row["task"] for row in reader} if "task" in (reader.fieldnames or []) else set()
+            earlier_tasks = (
+                {row["task"] for row in reader} if "task" in (reader.fieldnames or []) else set()
+            )
     stale = [Path(out, f"{task}.png") for task in sorted(earlier_tasks - set(tasks))]
-    stale += [Path(out, f"{task}_coverage.png") for task in sorted(earlier_tasks | set(tasks)) if task not in maze_tasks]
+    stale += [
+        Path(out, f"{task}_coverage.png")
+        for task in sorted(earlier_tasks | set(tasks))
+        if task not in maze_tasks
+    ]
     stale += [] if coverage_md else [Path(out, "coverage.md")]
     for path in stale:
         if path.exists():
@@ -451,17 +515,33 @@ def report_sweep(args, rng):
     rows = summarize(results)
     os.makedirs(args.out, exist_ok=True)
     for task in tasks:
-        plot_task(task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng)
+        plot_task(
+            task, results, methods, os.path.join(args.out, f"{task}.png"), args.bootstrap, rng
+        )
     table = first_goal_table(results, methods, tasks, args.bootstrap, rng)
     # the coverage where every run of the task logged it; a task where only some did is named in coverage.md
-    logs_coverage = {t: [r["coverage"] is not None for m in methods for r in results.get((m, t), [])] for t in tasks}
+    logs_coverage = {
+        t: [r["coverage"] is not None for m in methods for r in results.get((m, t), [])]
+        for t in tasks
+    }
     maze_tasks = [t for t in tasks if all(logs_coverage[t])]
     partly = [t for t in tasks if any(logs_coverage[t]) and not all(logs_coverage[t])]
     for task in maze_tasks:
         path = os.path.join(args.out, f"{task}_coverage.png")
-        plot_task(task, results, methods, path, args.bootstrap, rng, "coverage", "coverage (fraction of free cells visited)")
+        plot_task(
+            task,
+            results,
+            methods,
+            path,
+            args.bootstrap,
+            rng,
+            "coverage",
+            "coverage (fraction of free cells visited)",
+        )
     remove_stale_outputs(args.out, tasks, maze_tasks, coverage_md=bool(maze_tasks or partly))
-    status = f"{len(rows)} runs" + (f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else "")
+    status = f"{len(rows)} runs" + (
+        f"; {len(unfinished)} unfinished left out: {', '.join(unfinished)}" if unfinished else ""
+    )
     status += missing_tasks(rows) + code_versions(results)
     with open(os.path.join(args.out, "first_goal.md"), "w") as file:
         file.write(f"Sweep `{args.sweep}`: {status}.\n\n"
@@ -483,9 +563,18 @@ def report_sweep(args, rng):
         writer.writerow(["method", "task", "seed", "env_step", "eval_success_rate", "coverage"])
         for runs in results.values():
             for r in runs:
-                coverage = r["coverage"] if r["coverage"] is not None else np.full(len(r["steps"]), np.nan)
+                coverage = (
+                    r["coverage"] if r["coverage"] is not None else np.full(len(r["steps"]), np.nan)
+                )
                 writer.writerows(
-                    [r["method"], r["task"], r["seed"], int(s), float(v), "" if np.isnan(c) else float(c)]
+                    [
+                        r["method"],
+                        r["task"],
+                        r["seed"],
+                        int(s),
+                        float(v),
+                        "" if np.isnan(c) else float(c),
+                    ]
                     for s, v, c in zip(r["steps"], r["success"], coverage)
                 )
     with open(os.path.join(args.out, "summary.csv"), "w", newline="") as file:
@@ -501,7 +590,10 @@ def report_sweep(args, rng):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     if args.bootstrap < 1:
-        print(f"error: --bootstrap {args.bootstrap} must be >= 1 (resamples of every bootstrap)", file=sys.stderr)
+        print(
+            f"error: --bootstrap {args.bootstrap} must be >= 1 (resamples of every bootstrap)",
+            file=sys.stderr,
+        )
         sys.exit(2)
     command = shlex.join(["python", *sys.argv])
     if args.summary:
@@ -510,8 +602,14 @@ if __name__ == "__main__":
         os.makedirs(args.out, exist_ok=True)
     else:
         rows, status, table = report_sweep(args, np.random.default_rng(args.seed))
-    aggregate, improvement = write_aggregates(rows, args.out, f"`{command}`: {status}.", args.bootstrap, args.seed)
-    print("\n".join([status, ""] + (table + [""] if table else []) + aggregate + [""] + improvement))
+    aggregate, improvement = write_aggregates(
+        rows, args.out, f"`{command}`: {status}.", args.bootstrap, args.seed
+    )
+    print(
+        "\n".join([status, ""] + (table + [""] if table else []) + aggregate + [""] + improvement)
+    )
     if args.summary:
-        print("from the summary alone: the curves, first_goal.md, coverage.md and runs.csv need the runs (--sweep)")
+        print(
+            "from the summary alone: the curves, first_goal.md, coverage.md and runs.csv need the runs (--sweep)"
+        )
     print(f"wrote {args.out}/")

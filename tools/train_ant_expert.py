@@ -98,7 +98,13 @@ def fail(message):
 
 
 def check_args(args):
-    positive = ["total_timesteps", "hidden_dim", "batch_size", "direction_interval", "episode_length"]
+    positive = [
+        "total_timesteps",
+        "hidden_dim",
+        "batch_size",
+        "direction_interval",
+        "episode_length",
+    ]
     positive += ["checkpoint_frequency", "eval_frequency", "log_frequency", "learning_rate"]
     for name in positive:
         if not getattr(args, name) > 0:
@@ -109,7 +115,9 @@ def check_args(args):
     if not 0 <= args.learning_starts < args.total_timesteps:
         fail(f"--learning-starts {args.learning_starts}: must be in [0, --total-timesteps)")
     if args.learning_starts < args.batch_size and args.learning_starts > 0:
-        fail(f"--learning-starts {args.learning_starts}: must be at least --batch-size ({args.batch_size})")
+        fail(
+            f"--learning-starts {args.learning_starts}: must be at least --batch-size ({args.batch_size})"
+        )
     if args.eval_episodes < 1 or args.eval_action_noise < 0 or args.target_entropy_scale < 0:
         fail("--eval-episodes must be >= 1, --eval-action-noise and --target-entropy-scale >= 0")
     if args.init_from is not None and not args.resume and not os.path.isfile(args.init_from):
@@ -128,7 +136,9 @@ class DirectionalAnt(gym.Wrapper):
         self.interval = interval
         self.end_when_flipped = end_when_flipped
         self.rng = np.random.default_rng(seed)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.observation_space.shape[0] + 2,), np.float64)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, (env.observation_space.shape[0] + 2,), np.float64
+        )
 
     def new_direction(self):
         angle = self.rng.uniform(0, 2 * np.pi)
@@ -166,11 +176,15 @@ class MazeDirectionalAnt(gym.Wrapper):
     a random free cell. The episode ends, as on the open floor, when the torso leaves the healthy height range [0.2, 1]."""
 
     def __init__(self, env, maze_map, seed, end_when_flipped):
-        from make_maze_dataset import WaypointPlanner  # the generator's planner, so the commands are the data's
+        from make_maze_dataset import (
+            WaypointPlanner,
+        )  # the generator's planner, so the commands are the data's
 
         super().__init__(env)
         self.planner = WaypointPlanner(maze_map, scale=4.0, d4rl_frame=True)
-        self.free_cells = [(i, j) for i, row in enumerate(maze_map) for j, cell in enumerate(row) if cell != 1]
+        self.free_cells = [
+            (i, j) for i, row in enumerate(maze_map) for j, cell in enumerate(row) if cell != 1
+        ]
         self.end_when_flipped = end_when_flipped
         self.rng = np.random.default_rng(seed)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
@@ -182,7 +196,9 @@ class MazeDirectionalAnt(gym.Wrapper):
         xy = self.unwrapped.data.qpos[:2]
         towards = self.planner.waypoint(xy, self.unwrapped.goal) - xy
         self.direction = towards / (np.linalg.norm(towards) + 1e-6)
-        return np.concatenate([self.unwrapped.data.qpos[2:], self.unwrapped.data.qvel, self.direction])
+        return np.concatenate(
+            [self.unwrapped.data.qpos[2:], self.unwrapped.data.qvel, self.direction]
+        )
 
     def reset(self, **kwargs):
         _, info = self.env.reset(**kwargs)
@@ -190,14 +206,18 @@ class MazeDirectionalAnt(gym.Wrapper):
         qpos = unwrapped.data.qpos.copy()  # D4RL's reset noise, moved to a random free cell
         qpos[:2] += self.random_cell_centre()
         unwrapped.set_state(qpos, unwrapped.data.qvel.copy())
-        unwrapped.goal = self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+        unwrapped.goal = (
+            self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+        )
         return self.command(), info
 
     def step(self, action):
         xy_before = self.unwrapped.data.qpos[:2].copy()
         _, _, _, truncated, info = self.env.step(action)
         if info["success"]:
-            self.unwrapped.goal = self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+            self.unwrapped.goal = (
+                self.random_cell_centre() + self.rng.uniform(0, 1, 2) + self.rng.uniform(0, 0.5, 2)
+            )
         reward = float((self.unwrapped.data.qpos[:2] - xy_before) @ self.direction)
         info["speed_along_direction"] = reward / self.unwrapped.dt
         info["fell"] = not 0.2 <= self.unwrapped.data.qpos[2] <= 1.0
@@ -209,7 +229,10 @@ class MazeDirectionalAnt(gym.Wrapper):
 def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, maze=None):
     if maze is not None:
         tools = Path(__file__).resolve().parent
-        for folder in (str(tools.parent), str(tools)):  # the data generator's planner and the scripts' D4RL-ant maze
+        for folder in (
+            str(tools.parent),
+            str(tools),
+        ):  # the data generator's planner and the scripts' D4RL-ant maze
             if folder not in sys.path:
                 sys.path.insert(0, folder)
         from tasks import TASKS, D4RLAntMaze
@@ -229,11 +252,18 @@ def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, m
 
 
 def mlp(in_dim, hidden_dim, out_dim=None):
-    layers = [nn.Linear(in_dim, hidden_dim), nn.GELU(), nn.Linear(hidden_dim, hidden_dim), nn.GELU()]
+    layers = [
+        nn.Linear(in_dim, hidden_dim),
+        nn.GELU(),
+        nn.Linear(hidden_dim, hidden_dim),
+        nn.GELU(),
+    ]
     if out_dim is not None:
         layers.append(nn.Linear(hidden_dim, out_dim))
     for layer in layers:
-        if isinstance(layer, nn.Linear):  # variance scaling 1.0, fan_avg, uniform (flax's default_init in OGBench)
+        if isinstance(
+            layer, nn.Linear
+        ):  # variance scaling 1.0, fan_avg, uniform (flax's default_init in OGBench)
             nn.init.xavier_uniform_(layer.weight)
             nn.init.zeros_(layer.bias)
     return nn.Sequential(*layers)
@@ -248,7 +278,9 @@ class Actor(nn.Module):
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
-            nn.init.xavier_uniform_(head.weight, gain=0.1)  # variance scaling 0.01 -> gain sqrt(0.01)
+            nn.init.xavier_uniform_(
+                head.weight, gain=0.1
+            )  # variance scaling 0.01 -> gain sqrt(0.01)
             nn.init.zeros_(head.bias)
 
     def forward(self, obs):
@@ -260,8 +292,12 @@ class Actor(nn.Module):
         std = log_std.exp()
         pre_tanh = mean + std * torch.randn_like(mean)
         action = torch.tanh(pre_tanh)
-        log_prob = (-0.5 * ((pre_tanh - mean) / std) ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
-        log_prob = log_prob - (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)  # tanh's Jacobian
+        log_prob = (-0.5 * ((pre_tanh - mean) / std) ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(
+            -1
+        )
+        log_prob = log_prob - (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(
+            -1
+        )  # tanh's Jacobian
         return action, log_prob
 
     @torch.no_grad()
@@ -331,7 +367,13 @@ class ReplayBuffer:
 
     def add(self, obs, action, reward, mask, next_obs):
         i = self.size
-        self.obs[i], self.actions[i], self.rewards[i], self.masks[i], self.next_obs[i] = obs, action, reward, mask, next_obs
+        self.obs[i], self.actions[i], self.rewards[i], self.masks[i], self.next_obs[i] = (
+            obs,
+            action,
+            reward,
+            mask,
+            next_obs,
+        )
         self.size += 1
 
     def sample(self, batch_size):
@@ -348,14 +390,18 @@ def evaluate(actor, args, action_noise, seed):
     """Mean speed along the commanded direction (m/s) and the fractions of episodes that fell or flipped.
 
     Evaluation episodes always run to their end or a fall, so a flip is counted, never hidden by an early end."""
-    env = make_ant(args.episode_length, args.direction_interval, seed, end_when_flipped=False, maze=args.maze)
+    env = make_ant(
+        args.episode_length, args.direction_interval, seed, end_when_flipped=False, maze=args.maze
+    )
     noise_rng = np.random.default_rng(seed)
     speeds, fallen, flipped = [], 0, 0
     for episode in range(args.eval_episodes):
         obs, _ = env.reset(seed=seed + episode)
         ever_flipped, fell, done = False, False, False
         while not done:
-            action = actor.act(obs) + noise_rng.normal(0, action_noise, env.action_space.shape) * (action_noise > 0)
+            action = actor.act(obs) + noise_rng.normal(0, action_noise, env.action_space.shape) * (
+                action_noise > 0
+            )
             obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
             speeds.append(info["speed_along_direction"])
             ever_flipped |= info["flipped"]
@@ -383,7 +429,9 @@ def save_checkpoint(path, args, step, agent, buffer, env, episode):
             "agent": agent.state_dict(),
             "optimizer": agent.optimizer.state_dict(),
             "buffer": {
-                name: torch.from_numpy(getattr(buffer, name)[: buffer.size].copy())  # the filled part only
+                name: torch.from_numpy(
+                    getattr(buffer, name)[: buffer.size].copy()
+                )  # the filled part only
                 for name in ("obs", "next_obs", "actions", "rewards", "masks")
             },
             "rng": {
@@ -408,10 +456,14 @@ def load_checkpoint(path, args):
     if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
         fail(f"--resume: {path} was not written by tools/train_ant_expert.py")
     if state["version"] != CHECKPOINT_VERSION:
-        fail(f"--resume: {path} has checkpoint version {state['version']}, this script writes {CHECKPOINT_VERSION}")
+        fail(
+            f"--resume: {path} has checkpoint version {state['version']}, this script writes {CHECKPOINT_VERSION}"
+        )
     for name, value in asdict(args).items():
         if name not in ("resume", "out_dir") and state["args"].get(name) != value:
-            fail(f"--resume: {path} was made with --{name.replace('_', '-')} {state['args'].get(name)}, not {value}")
+            fail(
+                f"--resume: {path} was made with --{name.replace('_', '-')} {state['args'].get(name)}, not {value}"
+            )
     return state
 
 
@@ -422,9 +474,13 @@ def load_trained_agent(path, args):
     except Exception as error:
         fail(f"--init-from {path} is not a readable checkpoint ({type(error).__name__})")
     if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
-        fail(f"--init-from {path} was not written by tools/train_ant_expert.py (pass its checkpoint.pt, not actor.pt)")
+        fail(
+            f"--init-from {path} was not written by tools/train_ant_expert.py (pass its checkpoint.pt, not actor.pt)"
+        )
     if state["args"]["hidden_dim"] != args.hidden_dim:
-        fail(f"--init-from {path} has --hidden-dim {state['args']['hidden_dim']}, not {args.hidden_dim}")
+        fail(
+            f"--init-from {path} has --hidden-dim {state['args']['hidden_dim']}, not {args.hidden_dim}"
+        )
     return state["agent"]
 
 
@@ -435,7 +491,8 @@ def save_actor(path, actor, args, obs_dim, action_dim, step):
             "obs_dim": obs_dim,
             "action_dim": action_dim,
             "hidden_dim": args.hidden_dim,
-            "env": "ogbench online-ant-v0 (D4RL ant) + a unit direction" + (f", in the {args.maze} maze" if args.maze else ""),
+            "env": "ogbench online-ant-v0 (D4RL ant) + a unit direction"
+            + (f", in the {args.maze} maze" if args.maze else ""),
             "steps": step,
             "actor": actor.state_dict(),
         },
@@ -451,7 +508,11 @@ if __name__ == "__main__":
     if not args.resume and checkpoint_path.exists():
         fail(f"{checkpoint_path} exists: pass --resume to continue that run, or another --out-dir")
     state = load_checkpoint(checkpoint_path, args) if args.resume else None
-    initial_agent = load_trained_agent(args.init_from, args) if args.init_from is not None and state is None else None
+    initial_agent = (
+        load_trained_agent(args.init_from, args)
+        if args.init_from is not None and state is None
+        else None
+    )
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -459,7 +520,13 @@ if __name__ == "__main__":
 
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    env = make_ant(args.episode_length, args.direction_interval, args.seed + 1, args.end_when_flipped, args.maze)
+    env = make_ant(
+        args.episode_length,
+        args.direction_interval,
+        args.seed + 1,
+        args.end_when_flipped,
+        args.maze,
+    )
     env.action_space.seed(args.seed + 2)
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     agent = SAC(obs_dim, action_dim, args)
@@ -470,7 +537,9 @@ if __name__ == "__main__":
             try:
                 agent.load_state_dict(initial_agent)
             except RuntimeError as error:
-                fail(f"--init-from {args.init_from} holds other networks: {str(error).splitlines()[0]}")
+                fail(
+                    f"--init-from {args.init_from} holds other networks: {str(error).splitlines()[0]}"
+                )
             print(f"fine-tuning the networks of {args.init_from}")
         obs, _ = env.reset(seed=args.seed)
     else:  # checkpoints are taken at episode ends, so the resumed run starts the same next episode
@@ -490,7 +559,10 @@ if __name__ == "__main__":
         print(f"resumed from {checkpoint_path} at step {start_step}")
     writer = SummaryWriter(str(out_dir), purge_step=start_step + 1 if start_step else None)
     if not start_step:
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
+        writer.add_text(
+            "hyperparameters",
+            "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()),
+        )
 
     episode_return, episode_length = 0.0, 0
     next_checkpoint = (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
@@ -518,10 +590,16 @@ if __name__ == "__main__":
             print(f"step {step}/{args.total_timesteps}  SPS {sps}", flush=True)
         if step % args.eval_frequency == 0 or step == args.total_timesteps:
             speed, fallen, flipped = evaluate(agent.actor, args, 0.0, seed=10_000)
-            noisy_speed, noisy_fallen, noisy_flipped = evaluate(agent.actor, args, args.eval_action_noise, seed=20_000)
+            noisy_speed, noisy_fallen, noisy_flipped = evaluate(
+                agent.actor, args, args.eval_action_noise, seed=20_000
+            )
             for name, value in [("speed", speed), ("fallen", fallen), ("flipped", flipped)]:
                 writer.add_scalar(f"eval/{name}", value, step)
-            for name, value in [("speed", noisy_speed), ("fallen", noisy_fallen), ("flipped", noisy_flipped)]:
+            for name, value in [
+                ("speed", noisy_speed),
+                ("fallen", noisy_fallen),
+                ("flipped", noisy_flipped),
+            ]:
                 writer.add_scalar(f"eval_noisy/{name}", value, step)
             print(
                 f"eval at {step}: {speed:.2f} m/s along z, fallen {fallen:.0%}, flipped {flipped:.0%}; with noise "
@@ -538,7 +616,9 @@ if __name__ == "__main__":
             episode_return, episode_length = 0.0, 0
             if step >= next_checkpoint and step < args.total_timesteps:
                 save_checkpoint(checkpoint_path, args, step, agent, buffer, env, episode)
-                next_checkpoint = (step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
+                next_checkpoint = (
+                    step // args.checkpoint_frequency + 1
+                ) * args.checkpoint_frequency
             obs, _ = env.reset()
 
     save_actor(out_dir / "actor.pt", agent.actor, args, obs_dim, action_dim, args.total_timesteps)
