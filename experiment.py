@@ -21,7 +21,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 from tasks import episode_seed, episode_success, fail
 
-CHECKPOINT_FORMAT = 3  # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
+# bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
+CHECKPOINT_FORMAT = 3
 # flags a resumed run may change: they do not alter what the run computes
 RESUME_MAY_DIFFER = {
     "resume",
@@ -36,14 +37,10 @@ RESUME_MAY_DIFFER = {
     "matmul_precision",
     "cuda",
 }
-LIBRARIES = (
-    "torch",
-    "gymnasium",
-    "gymnasium-robotics",
-    "mujoco",
-    "minari",
-)  # recorded in every run
-newest_checkpoint = {}  # the path and step of the newest checkpoint this process wrote, for the interruption line
+# recorded in every run
+LIBRARIES = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
+# the path and step of the newest checkpoint this process wrote, for the interruption line
+newest_checkpoint = {}
 
 
 def check_flags(args, ranges):
@@ -59,9 +56,8 @@ def check_flags(args, ranges):
             fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
     if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
         fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
-    offline_ratio = getattr(
-        args, "offline_ratio", 0.0
-    )  # a minibatch's split must give each source it names a row
+    # a minibatch's split must give each source it names a row
+    offline_ratio = getattr(args, "offline_ratio", 0.0)
     offline_rows = round(args.batch_size * offline_ratio)
     if (offline_ratio > 0 and offline_rows == 0) or (
         offline_ratio < 1 and offline_rows == args.batch_size
@@ -119,9 +115,8 @@ def load_checkpoint(path, script, args):
         fail(f"--resume {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except (
-        Exception
-    ) as error:  # a damaged file, an older format, or one that would run code when unpickled
+    # a damaged file, an older format, or one that would run code when unpickled
+    except Exception as error:
         reason = (
             str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
         )
@@ -177,9 +172,8 @@ def open_run(args, run_name, resuming, purge_step, device):
             os.makedirs("runs", exist_ok=True)
             os.mkdir(run_dir)
         except OSError as error:
-            if os.path.isdir(
-                run_dir
-            ):  # another run's, or one started in the same second with this name and seed
+            # another run's, or one started in the same second with this name and seed
+            if os.path.isdir(run_dir):
                 fail(
                     f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt"
                 )
@@ -204,9 +198,8 @@ def open_run(args, run_name, resuming, purge_step, device):
         fail(
             f"cannot write the run folder {run_dir}: {error.strerror}; start the run from a writable directory"
         )
-    with open(
-        f"{run_dir}/command.txt", "a"
-    ) as file:  # the script and its flags, a line per start (tools read it)
+    # the script and its flags, a line per start (tools read it)
+    with open(f"{run_dir}/command.txt", "a") as file:
         file.write(shlex.join(["python", *sys.argv]) + "\n")
     settings = {
         **vars(args),
@@ -233,9 +226,8 @@ def explain_interruptions(run_dir, checkpoint_frequency, resumed_from=None):
             file=sys.stderr,
         )
         wandb = sys.modules.get("wandb")
-        if (
-            wandb is not None and wandb.run is not None
-        ):  # wandb's own hook is replaced: mark the run as stopped
+        # wandb's own hook is replaced: mark the run as stopped
+        if wandb is not None and wandb.run is not None:
             wandb.run.finish(exit_code=130)
 
     default_hook, sys.excepthook = sys.excepthook, hook
@@ -252,9 +244,8 @@ def what_was_saved(run_dir, checkpoint_frequency, resumed_from=None):
         if checkpoint_frequency == 0:
             return f"no checkpoint: checkpointing is off (--checkpoint-frequency 0){kept}"
         return f"no checkpoint yet: the first comes after {checkpoint_frequency} steps (--checkpoint-frequency){kept}"
-    argv = [
-        flag for flag in sys.argv if not flag.startswith("--resume=")
-    ]  # the original command, no earlier --resume
+    # the original command, no earlier --resume
+    argv = [flag for flag in sys.argv if not flag.startswith("--resume=")]
     if "--resume" in argv:
         del argv[argv.index("--resume") : argv.index("--resume") + 2]
     where = newest_checkpoint.get("step", "saved before this start")
@@ -295,9 +286,8 @@ def load_skills(path, skills, kind, expected):
         )
     for field, value in expected.items():
         if saved["settings"].get(field) != value:
-            if (
-                field == "skill_maze"
-            ):  # the layout itself is a long tuple: name the maze the run asks for
+            # the layout itself is a long tuple: name the maze the run asks for
+            if field == "skill_maze":
                 fail(
                     f"skill checkpoint {path} was made for another maze or ant (--ant) than this run's"
                 )

@@ -155,9 +155,8 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(
-                layer.weight.T, layer.bias
-            )  # torch stores [out, in]; the transpose is a view
+            # torch stores [out, in]; the transpose is a view
+            flax_init_(layer.weight.T, layer.bias)
     return nn.Sequential(*layers)
 
 
@@ -178,9 +177,8 @@ class EnsembleLinear(nn.Module):
         )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return (
-            torch.bmm(x, weight) + bias
-        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return torch.bmm(x, weight) + bias
 
 
 class EnsembleMLP(nn.Module):
@@ -232,9 +230,8 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(
-            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
-        )  # 3 ReLU layers, the head is replaced below
+        # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -313,9 +310,8 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (
-            reward_loss + mask_loss
-        ).backward()  # the two members share no weights: this equals two separate Adam updates
+        # the two members share no weights: this equals two separate Adam updates
+        (reward_loss + mask_loss).backward()
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -383,9 +379,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with (
-        torch.no_grad()
-    ):  # the actor does not change during the critic steps: sample every next action at once
+    # the actor does not change during the critic steps: sample every next action at once
+    with torch.no_grad():
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -408,9 +403,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(
-        False
-    )  # the actor's loss moves the actor only: no critic weight gradients are computed
+    # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(False)
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -499,9 +493,8 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: (
-        torch.Tensor
-    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: torch.Tensor
     next_observations: torch.Tensor
 
 
@@ -555,9 +548,8 @@ class ReplayBuffer:
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state[
-            "size"
-        ]  # the number ever added: where the next write of a full ring buffer goes
+        # the number ever added: where the next write of a full ring buffer goes
+        self.size = state["size"]
 
 
 # [shared:replay-buffer] end
@@ -617,9 +609,8 @@ if __name__ == "__main__":
     )
 
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = (
-        start_step + 1 if start_step else None
-    )  # what was logged at the checkpoint's step came before it
+    # what was logged at the checkpoint's step came before it
+    purge_step = start_step + 1 if start_step else None
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -661,10 +652,8 @@ if __name__ == "__main__":
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = (
-        None,
-        {},
-    )  # the newest online minibatch (the reward model trains on it) and the newest losses
+    # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = None, {}
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -742,9 +731,8 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if (
-                next_checkpoint is not None and global_step >= next_checkpoint
-            ):  # at an episode start, so resuming is exact
+            # at an episode start, so resuming is exact
+            if next_checkpoint is not None and global_step >= next_checkpoint:
                 experiment.save_checkpoint(
                     f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
                 )
@@ -787,9 +775,8 @@ if __name__ == "__main__":
         if step_before >= args.learning_starts:
             online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
             offline = None
-            if (
-                offline_buffer is not None
-            ):  # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
+            # ExPLORe: optimistic offline reward = pessimistic label + RND novelty
+            if offline_buffer is not None:
                 offline = label_offline_batch(
                     offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                     args.offline_relabel_type,

@@ -198,9 +198,8 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(
-                layer.weight.T, layer.bias
-            )  # torch stores [out, in]; the transpose is a view
+            # torch stores [out, in]; the transpose is a view
+            flax_init_(layer.weight.T, layer.bias)
     return nn.Sequential(*layers)
 
 
@@ -221,9 +220,8 @@ class EnsembleLinear(nn.Module):
         )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return (
-            torch.bmm(x, weight) + bias
-        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return torch.bmm(x, weight) + bias
 
 
 class EnsembleMLP(nn.Module):
@@ -275,9 +273,8 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(
-            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
-        )  # 3 ReLU layers, the head is replaced below
+        # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -356,9 +353,8 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (
-            reward_loss + mask_loss
-        ).backward()  # the two members share no weights: this equals two separate Adam updates
+        # the two members share no weights: this equals two separate Adam updates
+        (reward_loss + mask_loss).backward()
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -426,9 +422,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with (
-        torch.no_grad()
-    ):  # the actor does not change during the critic steps: sample every next action at once
+    # the actor does not change during the critic steps: sample every next action at once
+    with torch.no_grad():
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -451,9 +446,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(
-        False
-    )  # the actor's loss moves the actor only: no critic weight gradients are computed
+    # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(False)
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -543,9 +537,8 @@ def segment_starts(episode_ends, horizon):
         if horizon > 1
         else np.zeros(len(ends))
     )
-    return np.flatnonzero(
-        crossings[: len(ends) - horizon + 1] == 0
-    )  # no episode end among t..t+H-2
+    # no episode end among t..t+H-2
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)
 
 
 @torch.no_grad()
@@ -681,10 +674,8 @@ def random_skills(count, skill_dim, device):
 def hilp_losses(hilp, batch, goals, success, skills, args):
     """The four HILP losses (hilp.py): goal-conditioned value (phi), skill value, skill critics, AWR skill actor."""
     obs, actions, next_obs = batch.observations, batch.actions, batch.next_observations
-    rewards, masks = (
-        success - 1.0,
-        1.0 - success,
-    )  # -1 per step, 0 at the goal, which ends the goal's episode
+    # -1 per step, 0 at the goal, which ends the goal's episode
+    rewards, masks = success - 1.0, 1.0 - success
     with torch.no_grad():
         next_v = hilp.values(hilp.phi_target, next_obs, goals)
         advantage = (
@@ -706,9 +697,10 @@ def hilp_losses(hilp, batch, goals, success, skills, args):
             .min(0)
             .values.squeeze(-1)
         )
+        # no done mask
         critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(
             -1
-        )  # no done mask
+        )
     skill_v = hilp.skill_value(obs, skills).squeeze(-1)
     skill_value_loss = expectile_loss(
         target_q - skill_v, target_q - skill_v, args.skill_expectile
@@ -879,9 +871,8 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: (
-        torch.Tensor
-    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: torch.Tensor
     next_observations: torch.Tensor
 
 
@@ -935,9 +926,8 @@ class ReplayBuffer:
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state[
-            "size"
-        ]  # the number ever added: where the next write of a full ring buffer goes
+        # the number ever added: where the next write of a full ring buffer goes
+        self.size = state["size"]
 
 
 # [shared:replay-buffer] end
@@ -992,21 +982,18 @@ if __name__ == "__main__":
         )
         if data_task != task:  # the data was recorded on the D4RL ant
             task, env = data_task, tasks.make_env(data_task)
-        dataset = dataset._replace(
-            rewards=tasks.training_reward(task, dataset.rewards)
-        )  # mazes: {0, 1} -> {-1, 0}
+        # mazes: {0, 1} -> {-1, 0}
+        dataset = dataset._replace(rewards=tasks.training_reward(task, dataset.rewards))
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
-    expected = hilp_settings(
-        args, task, obs_dim, action_dim
-    )  # the skills must match the maze and ant of the data
+    # the skills must match the maze and ant of the data
+    expected = hilp_settings(args, task, obs_dim, action_dim)
     if args.skill_checkpoint and not checkpoint:
         experiment.load_skills(args.skill_checkpoint, hilp, SKILL_KIND, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = (
-        start_step + 1 if start_step else None
-    )  # what was logged at the checkpoint's step came before it
+    # what was logged at the checkpoint's step came before it
+    purge_step = start_step + 1 if start_step else None
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -1023,15 +1010,13 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
     offline_buffer, dataset_min_reward = None, 0.0
-    if (
-        args.offline_ratio > 0 and args.total_timesteps > 0
-    ):  # a pretraining-only run needs no high-level data
+    # a pretraining-only run needs no high-level data
+    if args.offline_ratio > 0 and args.total_timesteps > 0:
         segments = relabel_segments(dataset, starts, hilp, args.skill_horizon, args.gamma, device)
         offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
         offline_buffer.extend(**segments)
-        dataset_min_reward = float(
-            segments["rewards"].min()
-        )  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        dataset_min_reward = float(segments["rewards"].min())
     del dataset
     online_buffer = ReplayBuffer(
         obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
@@ -1072,10 +1057,8 @@ if __name__ == "__main__":
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = (
-        None,
-        {},
-    )  # the newest online minibatch (the reward model trains on it) and the newest losses
+    # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = None, {}
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -1115,9 +1098,8 @@ if __name__ == "__main__":
 
     eval_generator, eval_skill = torch.Generator(device=device), None
 
-    def policy(
-        obs, step_in_episode
-    ):  # deterministic high level every H steps, sampled skill actor (as the reference)
+    # deterministic high level every H steps, sampled skill actor (as the reference)
+    def policy(obs, step_in_episode):
         global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
@@ -1141,9 +1123,8 @@ if __name__ == "__main__":
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(
-                tasks.episode_seed(args.seed, 2, global_step)
-            )  # the decoder's evaluation samples
+            # the decoder's evaluation samples
+            eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))
             # [shared:evaluation] begin
             returns, lengths, successes = experiment.evaluate(
                 task,
@@ -1167,9 +1148,8 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if (
-                next_checkpoint is not None and global_step >= next_checkpoint
-            ):  # at an episode start, so resuming is exact
+            # at an episode start, so resuming is exact
+            if next_checkpoint is not None and global_step >= next_checkpoint:
                 experiment.save_checkpoint(
                     f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
                 )
@@ -1216,9 +1196,8 @@ if __name__ == "__main__":
             for _ in range(args.updates_per_step):
                 online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
                 offline = None
-                if (
-                    offline_buffer is not None
-                ):  # SUPE: the prior data used a second time, labelled optimistically
+                # SUPE: the prior data used a second time, labelled optimistically
+                if offline_buffer is not None:
                     offline = label_offline_batch(
                         offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                         args.offline_relabel_type,
@@ -1238,9 +1217,8 @@ if __name__ == "__main__":
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
-        if (
-            step_before >= args.rnd_learning_starts
-        ):  # RND trains on the single newest high-level transition
+        # RND trains on the single newest high-level transition
+        if step_before >= args.rnd_learning_starts:
             # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)

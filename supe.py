@@ -184,9 +184,8 @@ def mlp(in_dim, hidden_dim, num_layers, out_dim):
     layers.append(nn.Linear(dim, out_dim))
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            flax_init_(
-                layer.weight.T, layer.bias
-            )  # torch stores [out, in]; the transpose is a view
+            # torch stores [out, in]; the transpose is a view
+            flax_init_(layer.weight.T, layer.bias)
     return nn.Sequential(*layers)
 
 
@@ -207,9 +206,8 @@ class EnsembleLinear(nn.Module):
         )
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
-        return (
-            torch.bmm(x, weight) + bias
-        )  # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
+        return torch.bmm(x, weight) + bias
 
 
 class EnsembleMLP(nn.Module):
@@ -261,9 +259,8 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
-        self.trunk = nn.Sequential(
-            *mlp(obs_dim, hidden_dim, 3, 1)[:-1]
-        )  # 3 ReLU layers, the head is replaced below
+        # 3 ReLU layers, the head is replaced below
+        self.trunk = nn.Sequential(*mlp(obs_dim, hidden_dim, 3, 1)[:-1])
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
@@ -342,9 +339,8 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
         reward_loss = F.mse_loss(reward, rewards)
         mask_loss = F.binary_cross_entropy_with_logits(mask_logit, masks)
         optimizer.zero_grad(set_to_none=True)
-        (
-            reward_loss + mask_loss
-        ).backward()  # the two members share no weights: this equals two separate Adam updates
+        # the two members share no weights: this equals two separate Adam updates
+        (reward_loss + mask_loss).backward()
         optimizer.step()
     return reward_loss.detach(), mask_loss.detach()
 
@@ -412,9 +408,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
     )
     critic_loss, actor_loss = loss_fns
     alpha = log_alpha.exp().detach()
-    with (
-        torch.no_grad()
-    ):  # the actor does not change during the critic steps: sample every next action at once
+    # the actor does not change during the critic steps: sample every next action at once
+    with torch.no_grad():
         next_actions, next_log_probs = actor.sample(batch.next_observations)
     critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
     size = args.batch_size
@@ -437,9 +432,8 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         optimizers["critic"].step()
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
-    critic.requires_grad_(
-        False
-    )  # the actor's loss moves the actor only: no critic weight gradients are computed
+    # the actor's loss moves the actor only: no critic weight gradients are computed
+    critic.requires_grad_(False)
     policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
     critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
@@ -529,9 +523,8 @@ def segment_starts(episode_ends, horizon):
         if horizon > 1
         else np.zeros(len(ends))
     )
-    return np.flatnonzero(
-        crossings[: len(ends) - horizon + 1] == 0
-    )  # no episode end among t..t+H-2
+    # no episode end among t..t+H-2
+    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)
 
 
 @torch.no_grad()
@@ -569,9 +562,8 @@ def segment_returns(dataset, starts, horizon, gamma):
 # [shared:skill-vae] begin
 def lecun_normal_(weight):
     """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
-    std = (
-        1.0 / weight.shape[1]
-    ) ** 0.5 / 0.87962566103423978  # std of a unit normal truncated at +-2
+    # std of a unit normal truncated at +-2
+    std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978
     nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
 
 
@@ -582,10 +574,8 @@ class GaussianMLP(nn.Module):
         super().__init__()
         self.trunk = nn.Sequential(*mlp(in_dim, hidden_dim, 2, 1)[:-1])
         self.mean, self.log_std = nn.Linear(hidden_dim, out_dim), nn.Linear(hidden_dim, out_dim)
-        for head in (
-            self.mean,
-            self.log_std,
-        ):  # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
+        # flax variance_scaling(0.01, fan_avg, uniform) = xavier bound x 0.1
+        for head in (self.mean, self.log_std):
             flax_init_(head.weight.T, head.bias)
             head.weight.data.mul_(0.1)
 
@@ -616,12 +606,8 @@ class SkillEncoder(nn.Module):
         )
         self.head = nn.Linear(horizon * 2 * hidden_dim, 2 * skill_dim)
         flax_init_(self.head.weight.T, self.head.bias)
-        for (
-            name,
-            weight,
-        ) in (
-            self.gru.named_parameters()
-        ):  # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
+        # flax GRUCell: lecun-normal input, orthogonal recurrent kernels
+        for name, weight in self.gru.named_parameters():
             if name.startswith("weight_ih"):
                 for block in weight.data.chunk(3):
                     lecun_normal_(block)
@@ -630,17 +616,15 @@ class SkillEncoder(nn.Module):
                     nn.init.orthogonal_(block)
             else:
                 nn.init.zeros_(weight)
-                if name.startswith(
-                    "bias_hh"
-                ):  # flax has no recurrent bias for the r and z gates: keep those at 0
+                # flax has no recurrent bias for the r and z gates: keep those at 0
+                if name.startswith("bias_hh"):
                     weight.register_hook(_no_reset_and_update_gradient)
 
     def forward(self, observations, actions):
         features = torch.cat([self.obs_mlp(observations), actions], -1)  # [B, H, hidden + action]
         outputs, _ = self.gru(features)  # [B, H, 2 * hidden], zero initial state
-        mean, log_var = self.head(outputs.flatten(1)).chunk(
-            2, -1
-        )  # the second half is a log-variance
+        # the second half is a log-variance
+        mean, log_var = self.head(outputs.flatten(1)).chunk(2, -1)
         return mean, log_var
 
 
@@ -677,15 +661,13 @@ def vae_loss(vae, observations, actions, kl_coef):
         -0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)
     ).sum(-1)
     recon_loss = -log_prob.mean()
-    kl_loss = gaussian_kl(
-        mean_q, log_std_q, *vae.prior(observations[:, 0])
-    ).mean()  # trains the prior too
+    # trains the prior too
+    kl_loss = gaussian_kl(mean_q, log_std_q, *vae.prior(observations[:, 0])).mean()
     return recon_loss + kl_coef * kl_loss, recon_loss.detach(), kl_loss.detach()
 
 
-SKILL_KIND = (
-    "trajectory-VAE"  # the skills.pt kind that supe.py and online_traj_skill.py write and read
-)
+# the skills.pt kind that supe.py and online_traj_skill.py write and read
+SKILL_KIND = "trajectory-VAE"
 
 
 def skill_settings(args, task, obs_dim, action_dim):
@@ -722,26 +704,23 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
     if resume:
         vae.load_state_dict(resume["skills"])
         optimizer.load_state_dict(resume["skills_optimizer"])
-        torch.set_rng_state(
-            resume["torch_rng"]
-        )  # nothing below draws random numbers before the first step
+        # nothing below draws random numbers before the first step
+        torch.set_rng_state(resume["torch_rng"])
         first_step = resume["offline_step"] + 1
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
     writer = SummaryWriter(
         f"runs/{run_name}/pretraining", purge_step=first_step if resume else None
     )
     observations = torch.as_tensor(dataset.observations)
-    actions = torch.as_tensor(
-        np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5)
-    )  # as the reference's D4RLDataset
+    # as the reference's D4RLDataset
+    actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))
     starts, offsets, step_start = (
         torch.as_tensor(starts),
         torch.arange(args.skill_horizon),
         time.time(),
     )
-    batch_size = min(
-        args.vae_batch_size, len(starts)
-    )  # a dataset of fewer segments gives all of them
+    # a dataset of fewer segments gives all of them
+    batch_size = min(args.vae_batch_size, len(starts))
     for offline_step in range(first_step, args.offline_steps + 1):
         index = starts[draw_distinct(len(starts), batch_size)][:, None] + offsets  # [batch, H]
         loss, recon_loss, kl_loss = vae_loss(
@@ -837,9 +816,8 @@ class Batch(NamedTuple):
     observations: torch.Tensor
     actions: torch.Tensor
     rewards: torch.Tensor
-    masks: (
-        torch.Tensor
-    )  # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    # 0 where the transition ends in a terminal state, else 1 (timeouts bootstrap)
+    masks: torch.Tensor
     next_observations: torch.Tensor
 
 
@@ -893,9 +871,8 @@ class ReplayBuffer:
     def load_state_dict(self, state):
         self.size = 0
         self.extend(**{key: state[key] for key in self.storage})
-        self.size = state[
-            "size"
-        ]  # the number ever added: where the next write of a full ring buffer goes
+        # the number ever added: where the next write of a full ring buffer goes
+        self.size = state["size"]
 
 
 # [shared:replay-buffer] end
@@ -952,21 +929,18 @@ if __name__ == "__main__":
         )
         if data_task != task:  # the data was recorded on the D4RL ant
             task, env = data_task, tasks.make_env(data_task)
-        dataset = dataset._replace(
-            rewards=tasks.training_reward(task, dataset.rewards)
-        )  # mazes: {0, 1} -> {-1, 0}
+        # mazes: {0, 1} -> {-1, 0}
+        dataset = dataset._replace(rewards=tasks.training_reward(task, dataset.rewards))
         starts = segment_starts(dataset.episode_ends, args.skill_horizon)
         print(f"{len(starts):,} segments of {args.skill_horizon} steps")
-    expected = skill_settings(
-        args, task, obs_dim, action_dim
-    )  # the skills must match the maze and ant of the data
+    # the skills must match the maze and ant of the data
+    expected = skill_settings(args, task, obs_dim, action_dim)
     if args.skill_checkpoint and not checkpoint:
         experiment.load_skills(args.skill_checkpoint, vae, SKILL_KIND, expected)
         print(f"skills loaded from {args.skill_checkpoint}, pretraining skipped")
     start_step = checkpoint["global_step"] if checkpoint else 0
-    purge_step = (
-        start_step + 1 if start_step else None
-    )  # what was logged at the checkpoint's step came before it
+    # what was logged at the checkpoint's step came before it
+    purge_step = start_step + 1 if start_step else None
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
     eval_env = tasks.make_env(
         task,
@@ -983,15 +957,13 @@ if __name__ == "__main__":
 
     # ALGO LOGIC: the offline segments as high-level transitions, relabelled optimistically at every sampled batch
     offline_buffer, dataset_min_reward = None, 0.0
-    if (
-        args.offline_ratio > 0 and args.total_timesteps > 0
-    ):  # a pretraining-only run needs no high-level data
+    # a pretraining-only run needs no high-level data
+    if args.offline_ratio > 0 and args.total_timesteps > 0:
         segments = relabel_segments(dataset, starts, vae, args.skill_horizon, args.gamma, device)
         offline_buffer = ReplayBuffer(obs_dim, args.skill_dim, len(starts), device)
         offline_buffer.extend(**segments)
-        dataset_min_reward = float(
-            segments["rewards"].min()
-        )  # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
+        dataset_min_reward = float(segments["rewards"].min())
     del dataset
     online_buffer = ReplayBuffer(
         obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
@@ -1012,9 +984,8 @@ if __name__ == "__main__":
         (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
     )
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
-    if (
-        args.prior_kl_coef > 0
-    ):  # "Ours (KL)": SPiRL's KL to the skill prior replaces the entropy bonus
+    # "Ours (KL)": SPiRL's KL to the skill prior replaces the entropy bonus
+    if args.prior_kl_coef > 0:
         actor_loss = kl_actor_loss_fn(vae.prior, args.prior_kl_coef)
     offline_per_minibatch = (
         round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
@@ -1036,10 +1007,8 @@ if __name__ == "__main__":
 
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
-    online, losses = (
-        None,
-        {},
-    )  # the newest online minibatch (the reward model trains on it) and the newest losses
+    # the newest online minibatch (the reward model trains on it) and the newest losses
+    online, losses = None, {}
     if checkpoint:
         agent.load_state_dict(checkpoint["agent"])
         rnd.load_state_dict(checkpoint["rnd"])
@@ -1079,9 +1048,8 @@ if __name__ == "__main__":
 
     eval_generator, eval_skill = torch.Generator(device=device), None
 
-    def policy(
-        obs, step_in_episode
-    ):  # deterministic high level every H steps, sampled decoder (as the reference)
+    # deterministic high level every H steps, sampled decoder (as the reference)
+    def policy(obs, step_in_episode):
         global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
@@ -1103,9 +1071,8 @@ if __name__ == "__main__":
     )
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            eval_generator.manual_seed(
-                tasks.episode_seed(args.seed, 2, global_step)
-            )  # the decoder's evaluation samples
+            # the decoder's evaluation samples
+            eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))
             # [shared:evaluation] begin
             returns, lengths, successes = experiment.evaluate(
                 task,
@@ -1129,9 +1096,8 @@ if __name__ == "__main__":
             break
         # [shared:episode-start] begin
         if needs_reset:
-            if (
-                next_checkpoint is not None and global_step >= next_checkpoint
-            ):  # at an episode start, so resuming is exact
+            # at an episode start, so resuming is exact
+            if next_checkpoint is not None and global_step >= next_checkpoint:
                 experiment.save_checkpoint(
                     f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
                 )
@@ -1143,9 +1109,8 @@ if __name__ == "__main__":
 
         obs_tensor, step_before = torch.as_tensor(obs, device=device)[None], global_step
         with torch.no_grad():
-            if (
-                global_step < args.learning_starts
-            ):  # warm-up: skills from the state-conditioned prior
+            # warm-up: skills from the state-conditioned prior
+            if global_step < args.learning_starts:
                 action = torch.tanh(vae.prior.sample(obs_tensor)).clamp(-tanh_bound, tanh_bound)
             else:
                 action = agent.actor.sample(obs_tensor)[0].clamp(-tanh_bound, tanh_bound)
@@ -1178,9 +1143,8 @@ if __name__ == "__main__":
             for _ in range(args.updates_per_step):
                 online = online_buffer.sample(args.utd_ratio * online_per_minibatch)
                 offline = None
-                if (
-                    offline_buffer is not None
-                ):  # SUPE: the prior data used a second time, labelled optimistically
+                # SUPE: the prior data used a second time, labelled optimistically
+                if offline_buffer is not None:
                     offline = label_offline_batch(
                         offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
                         args.offline_relabel_type,
@@ -1200,9 +1164,8 @@ if __name__ == "__main__":
             losses["rm_reward_loss"], losses["rm_mask_loss"] = update_reward_model(
                 reward_model, optimizers["reward_model"], online, args.utd_ratio
             )
-        if (
-            step_before >= args.rnd_learning_starts
-        ):  # RND trains on the single newest high-level transition
+        # RND trains on the single newest high-level transition
+        if step_before >= args.rnd_learning_starts:
             # [shared:rnd-step] begin
             rnd_loss = rnd.error(*newest).mean()
             optimizers["rnd"].zero_grad(set_to_none=True)

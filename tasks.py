@@ -25,9 +25,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.mujoco import MujocoEnv
 
-with contextlib.redirect_stderr(
-    io.StringIO()
-):  # gymnasium-robotics prints an unrelated Adroit notice at import
+# gymnasium-robotics prints an unrelated Adroit notice at import
+with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics
     from gymnasium_robotics.envs.maze import maps
 
@@ -43,9 +42,8 @@ class Task:
     dataset_id: Optional[str] = None  # the default Minari dataset
     maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
     kitchen_tasks: tuple = ()
-    ant: Optional[str] = (
-        None  # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
-    )
+    # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
+    ant: Optional[str] = None
 
 
 def _with_start_and_goal(layout, goal_cell):
@@ -126,12 +124,10 @@ DOMAIN_DEFAULTS = {
         offline_relabel_type="pred", num_min_qs=2, init_temperature=1.0, rm_learning_starts=5_000
     ),
 }
-DOMAIN_DEFAULTS["pointmaze"] = DOMAIN_DEFAULTS[
-    "antmaze"
-]  # point mazes reuse AntMaze's algorithm settings
-KITCHEN_OBS_INDICES = np.r_[
-    0:9, 18:39
-]  # robot qpos (9) + object qpos (21): SUPE's 30-dim goal-masked observation
+# point mazes reuse AntMaze's algorithm settings
+DOMAIN_DEFAULTS["pointmaze"] = DOMAIN_DEFAULTS["antmaze"]
+# robot qpos (9) + object qpos (21): SUPE's 30-dim goal-masked observation
+KITCHEN_OBS_INDICES = np.r_[0:9, 18:39]
 
 
 def fail(message):
@@ -203,9 +199,8 @@ class D4RLAntMaze(MujocoEnv):
         )
         self.goal = self.goal_cell_xy
         space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
-        with (
-            tempfile.TemporaryDirectory() as folder
-        ):  # MuJoCo reads the file once, to compile the model
+        # MuJoCo reads the file once, to compile the model
+        with tempfile.TemporaryDirectory() as folder:
             xml_path = os.path.join(folder, "ant_maze.xml")
             tree.write(xml_path)
             MujocoEnv.__init__(
@@ -250,9 +245,8 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
             D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps
         )
     else:
-        extra = (
-            {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
-        )  # 27-dim ant state
+        # 27-dim ant state
+        extra = {"include_cfrc_ext_in_observation": False} if task.domain == "antmaze" else {}
         env = gym.make(
             task.gym_id,
             maze_map=[list(row) for row in task.maze_map],
@@ -322,9 +316,8 @@ class Dataset(NamedTuple):
     rewards: np.ndarray
     terminals: np.ndarray  # the episode ended in a true terminal state
     next_observations: np.ndarray
-    episode_ends: (
-        np.ndarray
-    )  # the last transition of an episode (next_observations[i] != observations[i + 1])
+    # the last transition of an episode (next_observations[i] != observations[i + 1])
+    episode_ends: np.ndarray
 
 
 def _minari_dataset(dataset_id, dataset_path, maze_task=None):
@@ -357,9 +350,8 @@ def _minari_dataset(dataset_id, dataset_path, maze_task=None):
         pass
     except Exception as error:
         fail(f"cannot read the Minari dataset {dataset_id} under {root}: {error}")
-    if dataset_id.startswith(
-        "local/"
-    ):  # made on a machine by tools/make_maze_dataset.py, never downloaded
+    # made on a machine by tools/make_maze_dataset.py, never downloaded
+    if dataset_id.startswith("local/"):
         fail(
             f"dataset {dataset_id} is not in {root}: ids in local/ are made by tools/make_maze_dataset.py "
             f"(--dataset-id {dataset_id}); set MINARI_DATASETS_PATH to where it was written, or pass --dataset-path"
@@ -388,9 +380,8 @@ def _flatten_minari(domain, dataset):
     for episode in dataset.iterate_episodes():
         obs = flatten_observation(domain, episode.observations)
         steps = len(episode.actions)
-        if (
-            len(obs) != steps + 1
-        ):  # Minari stores T+1 observations (v0 datasets did not: Minari#199)
+        # Minari stores T+1 observations (v0 datasets did not: Minari#199)
+        if len(obs) != steps + 1:
             fail(
                 f"episode {episode.id} of {dataset.spec.dataset_id} has {len(obs)} observations for {steps} steps"
             )
@@ -469,7 +460,8 @@ def _read_d4rl_file(task, path):
             raw["next_observations"].astype(np.float32)[:, : obs.shape[1]],
             np.ones(len(obs), dtype=bool),
         )
-    else:  # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
+    # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
+    else:
         next_obs, keep = np.concatenate([obs[1:], obs[-1:]]), ~timeouts
         keep[-1] = False
     obs, next_obs = obs[keep], next_obs[keep]
@@ -535,9 +527,8 @@ def ant_of_the_data(task, xy, source, requested=None):
     """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
     frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
     candidates = [task]
-    if (
-        task.domain == "antmaze"
-    ):  # the other ant too: picked when --ant is not given, else named in the refusal
+    # the other ant too: picked when --ant is not given, else named in the refusal
+    if task.domain == "antmaze":
         candidates.append(
             dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl")
         )

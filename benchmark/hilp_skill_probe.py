@@ -65,9 +65,8 @@ def distance_probe(hilp, task, observations, num_pairs, rng):
     pairs = rng.integers(0, len(observations), (2, num_pairs))
     rows, cols = tasks.maze_cell_of(task, observations[pairs.ravel(), :2])
     first_cells, second_cells = np.stack([rows, cols], -1).reshape(2, num_pairs, 2).tolist()
-    tables = {
-        tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells
-    }  # one BFS per source cell
+    # one BFS per source cell
+    tables = {tuple(cell): cell_distances(task.maze_map, tuple(cell)) for cell in first_cells}
     maze_distance = [tables[tuple(a)][tuple(b)] for a, b in zip(first_cells, second_cells)]
     first, second = (hilp.represent(torch.as_tensor(observations[index])) for index in pairs)
     return float(spearmanr((first - second).norm(dim=-1).numpy(), maze_distance).statistic)

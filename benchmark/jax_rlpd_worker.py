@@ -146,9 +146,8 @@ def critic_step(learner, minibatch, num_min_qs):
     mean, log_std = learner.actor.apply_fn(
         {"params": learner.actor.params}, minibatch["next_observations"]
     )
-    next_actions, _ = squashed_sample(
-        mean, log_std, action_key
-    )  # no entropy backup: the log-prob is unused
+    # no entropy backup: the log-prob is unused
+    next_actions, _ = squashed_sample(mean, log_std, action_key)
     subset = jax.random.choice(subset_key, NUM_QS, (num_min_qs,), replace=False)
     subset_params = jax.tree_util.tree_map(lambda leaf: leaf[subset], learner.target_params)
     next_q = CriticEnsemble(num_min_qs).apply(
@@ -300,9 +299,8 @@ def main():
     rows = utd * batch_size
     half = rows // 2
 
-    rng = np.random.default_rng(
-        0
-    )  # the synthetic buffer, drawn uniformly with replacement as the torch worker's
+    # the synthetic buffer, drawn uniformly with replacement as the torch worker's
+    rng = np.random.default_rng(0)
     capacity = 4 * rows
     buffer = {
         "observations": rng.standard_normal((capacity, OBS_DIM), dtype=np.float32),
@@ -320,9 +318,8 @@ def main():
     obs, action = jnp.zeros((1, OBS_DIM)), jnp.zeros((1, ACTION_DIM))
     critic = train_state(CriticEnsemble(NUM_QS), keys[1], obs, action)
     actor, temperature = train_state(Actor(), keys[2], obs), train_state(LogTemperature(), keys[3])
-    learner = Learner(
-        keys[0], actor, critic, critic.params, temperature
-    )  # the target starts equal to the critic
+    # the target starts equal to the critic
+    learner = Learner(keys[0], actor, critic, critic.params, temperature)
     rnd_net = StateActionNet(HIDDEN, RND_FEATURES)
     rnd = RND(
         train_state(rnd_net, keys[4], obs, action), rnd_net.init(keys[5], obs, action)["params"]

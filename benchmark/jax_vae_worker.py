@@ -195,9 +195,8 @@ def main():
 
     def sample():
         # as the reference's chunk sampler: numpy's global RNG, without replacement (it permutes all starts each time)
-        index = (
-            starts[np.random.choice(len(starts), batch, replace=False)][:, None] + offsets
-        )  # [B, H]
+        # [B, H]
+        index = starts[np.random.choice(len(starts), batch, replace=False)][:, None] + offsets
         return observations[index], actions[index]
 
     def vae_step():

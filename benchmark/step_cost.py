@@ -139,10 +139,8 @@ if __name__ == "__main__":
     for name in FUNCTIONS + SETUP:
         if name in namespace:
             namespace[name] = timers.wrap(name, namespace[name])
-    tasks, experiment = (
-        namespace["tasks"],
-        namespace["experiment"],
-    )  # the setup the scripts call through the modules
+    # the setup the scripts call through the modules
+    tasks, experiment = namespace["tasks"], namespace["experiment"]
     tasks.load_dataset = timers.wrap("load_dataset", tasks.load_dataset)
     experiment.evaluate = timers.wrap("evaluate", experiment.evaluate)
     make_env = tasks.make_env
@@ -158,15 +156,12 @@ if __name__ == "__main__":
                 method,
                 timers.wrap(f"{cls}.{method}", getattr(namespace[cls], method)),
             )
-    main = (
-        "\n" * source[:split].count("\n") + source[split:]
-    )  # the main block at its own line numbers
+    # the main block at its own line numbers
+    main = "\n" * source[:split].count("\n") + source[split:]
     sys.argv = [str(script), *flags]
     namespace["__name__"] = "__main__"
-    own_main, sys.modules["__main__"] = (
-        sys.modules["__main__"],
-        module,
-    )  # torch.compile resolves globals through it
+    # torch.compile resolves globals through it
+    own_main, sys.modules["__main__"] = sys.modules["__main__"], module
     start = time.time()
     exec(compile(main, str(script), "exec"), namespace)
     wall = time.time() - start

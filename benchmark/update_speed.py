@@ -159,9 +159,8 @@ if __name__ == "__main__":
     rnd = explore.RND(args.obs_dim, args.action_dim, args.hidden_dim, 2.0)
     half = rows // 2
 
-    def extras(
-        batch,
-    ):  # the rest of one ExPLORe update step: bonuses, offline labels, reward-model update
+    # the rest of one ExPLORe update step: bonuses, offline labels, reward-model update
+    def extras(batch):
         offline, online = (
             explore.Batch(*(x[:half] for x in batch)),
             explore.Batch(*(x[half:] for x in batch)),

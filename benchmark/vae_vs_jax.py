@@ -112,9 +112,8 @@ def torch_worker(args):
     offsets = torch.arange(settings.skill_horizon)
 
     def sample():
-        index = (
-            starts[supe.draw_distinct(len(starts), settings.vae_batch_size)][:, None] + offsets
-        )  # [batch, H]
+        # [batch, H]
+        index = starts[supe.draw_distinct(len(starts), settings.vae_batch_size)][:, None] + offsets
         return observations[index].to(device), actions[index].to(device)
 
     def vae_step():

@@ -115,7 +115,8 @@ def torch_worker(args):
     )
     one_obs = torch.randn(1, obs_dim)
 
-    def update():  # sampling the batch from the buffer is part of the call, as the JAX side's transfer is
+    # sampling the batch from the buffer is part of the call, as the JAX side's transfer is
+    def update():
         explore.rlpd_update(agent, optimizers, buffer.sample(rows), settings, loss_fns)
 
     def rnd_reward():
@@ -125,9 +126,8 @@ def torch_worker(args):
 
     def rm_mask():
         batch = buffer.sample(half)
-        reward_model.mask(
-            batch.observations, batch.actions
-        )  # the default `min` label needs the mask only
+        # the default `min` label needs the mask only
+        reward_model.mask(batch.observations, batch.actions)
 
     def rm_update():
         explore.update_reward_model(reward_model, rm_optimizer, buffer.sample(half), args.utd_ratio)
@@ -246,9 +246,8 @@ def campaign(args, utd):
         print(f"UTD {utd} round {round_index + 1}/{args.rounds}: update {update_ms}", flush=True)
     for worker in workers:
         worker.close()
-    for worker in (
-        workers
-    ):  # one ExPLORe env step does each piece once: its cost is their sum, round by round
+    # one ExPLORe env step does each piece once: its cost is their sum, round by round
+    for worker in workers:
         rounds = range(args.rounds)
         blocks[(worker.name, STEP)] = [
             sum(blocks[(worker.name, piece)][r] for piece in PIECES) for r in rounds

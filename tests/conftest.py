@@ -97,12 +97,10 @@ def datasets(tmp_path_factory):
 def build_datasets(root):
     Path(root).mkdir(parents=True, exist_ok=True)
     os.environ["MINARI_DATASETS_PATH"] = str(root)
-    antmaze = make_minari_dataset(
-        "test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20
-    )  # 2000 steps
-    make_minari_dataset(
-        "test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10
-    )  # 3000 steps
+    # 2000 steps
+    antmaze = make_minari_dataset("test/antmaze-tiny/random-v0", "antmaze-tiny-v0", num_episodes=20)
+    # 3000 steps
+    make_minari_dataset("test/pointmaze-umaze/random-v0", "pointmaze-umaze-v2", num_episodes=10)
     hdf5_path = root / "antmaze-tiny-d4rl.hdf5"
     with h5py.File(hdf5_path, "w") as file:
         columns = {
@@ -178,10 +176,8 @@ def read_scalars(run_dir):
     return scalars
 
 
-TIMING_TAGS = (
-    "charts/SPS",
-    "offline/step_time",
-)  # wall-clock measurements: the only scalars a resume may change
+# wall-clock measurements: the only scalars a resume may change
+TIMING_TAGS = ("charts/SPS", "offline/step_time")
 
 
 def resume_in_place(script, args, full_dir, cwd):

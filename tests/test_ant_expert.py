@@ -75,18 +75,16 @@ def test_the_directional_reward_is_the_displacement_along_the_command():
     trainer = import_script("tools/train_ant_expert")
     env = trainer.make_ant(episode_length=50, direction_interval=10, seed=0)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (29,) and np.isclose(
-        np.linalg.norm(obs[-2:]), 1.0
-    )  # body state (27) ++ unit direction
+    # body state (27) ++ unit direction
+    assert obs.shape == (29,) and np.isclose(np.linalg.norm(obs[-2:]), 1.0)
     directions = [obs[-2:]]
     for _ in range(30):
         xy = env.unwrapped.data.qpos[:2].copy()
         obs, reward, *_ = env.step(env.action_space.sample())
         assert np.isclose(reward, (env.unwrapped.data.qpos[:2] - xy) @ directions[-1])
         directions.append(obs[-2:])
-    assert (
-        len({tuple(np.round(d, 6)) for d in directions}) == 4
-    )  # resampled every 10 steps: 3 new directions
+    # resampled every 10 steps: 3 new directions
+    assert len({tuple(np.round(d, 6)) for d in directions}) == 4
 
 
 def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(datasets, tmp_path):
@@ -106,9 +104,8 @@ def test_the_generator_writes_d4rl_ant_data_that_the_scripts_load_on_that_ant(da
     episode = next(minari.load_dataset("test/antmaze/tiny-ant-v0").iterate_episodes())
     goals, success = episode.infos["goal"], episode.infos["success"]
     reached = np.linalg.norm(episode.observations[1:, :2] - goals[:-1], axis=-1) <= 0.5
-    np.testing.assert_array_equal(
-        success[1:], reached
-    )  # success[t + 1]: action t reached the goal in force
+    # success[t + 1]: action t reached the goal in force
+    np.testing.assert_array_equal(success[1:], reached)
     np.testing.assert_array_equal(episode.rewards, reached.astype(float))
     missing = run_script("tools/make_maze_dataset.py", "--env", "antmaze-tiny-v0", "--expert", tmp_path / "none.pt",
                          cwd=tmp_path, check=False)  # fmt: skip
@@ -132,9 +129,8 @@ def test_play_data_draws_its_goals_from_four_cells_and_diverse_data_from_all(dat
             e.infos["goal"][0] for e in minari.load_dataset(dataset_id).iterate_episodes()
         ]
         cells[goals] = set(zip(*tasks.maze_cell_of(task, np.array(episode_goals))))
-        assert all(
-            task.maze_map[row][col] != 1 for row, col in cells[goals]
-        )  # goals lie in free cells
+        # goals lie in free cells
+        assert all(task.maze_map[row][col] != 1 for row, col in cells[goals])
     assert len(cells["play"]) <= 4 and len(cells["diverse"]) > 8
 
 
@@ -178,9 +174,8 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
     for _ in range(60):
         xy = unwrapped.data.qpos[:2].copy()
         towards = planner.waypoint(xy, unwrapped.goal) - xy
-        np.testing.assert_allclose(
-            obs[-2:], towards / np.linalg.norm(towards), atol=1e-5
-        )  # the generator's command
+        # the generator's command
+        np.testing.assert_allclose(obs[-2:], towards / np.linalg.norm(towards), atol=1e-5)
         np.testing.assert_allclose(
             obs[:-2], np.concatenate([unwrapped.data.qpos[2:], unwrapped.data.qvel])
         )
@@ -192,9 +187,8 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
         if info["success"]:
             assert tuple(unwrapped.goal) not in goals  # a new goal once the torso is within 0.5 m
         goals.add(tuple(unwrapped.goal))
-    unwrapped.goal = unwrapped.data.qpos[
-        :2
-    ].copy()  # put the goal under the ant: the next step reaches it
+    # put the goal under the ant: the next step reaches it
+    unwrapped.goal = unwrapped.data.qpos[:2].copy()
     _, _, _, _, info = env.step(np.zeros(8))
     assert info["success"] and np.linalg.norm(unwrapped.goal - unwrapped.data.qpos[:2]) > 0.5
 
@@ -215,9 +209,8 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
     assert "fine-tuning the networks of" in tuned.stdout
     actor = torch.load(tmp_path / "tuned" / "actor.pt")
     assert "medium maze" in actor["env"]
-    assert any(
-        not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"]
-    )  # it trained
+    # it trained
+    assert any(not torch.equal(actor["actor"][k], base[f"actor.{k}"]) for k in actor["actor"])
     # from there: 44 Adam steps at lr 1e-4 move a weight by well under 0.05, seed 1's own initialisation lies far off
     assert all((actor["actor"][k] - base[f"actor.{k}"]).abs().max() < 0.05 for k in actor["actor"])
     wrong = train(tmp_path / "wrong", "--hidden-dim", 64, "--init-from", tmp_path / "base" / "checkpoint.pt", cwd=tmp_path,
@@ -231,6 +224,5 @@ def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkp
         check=False,
     )
     assert actor_file.returncode == 2 and "pass its checkpoint.pt" in actor_file.stderr
-    assert (
-        not (tmp_path / "wrong").exists() and not (tmp_path / "wrong2").exists()
-    )  # refused before any folder is made
+    # refused before any folder is made
+    assert not (tmp_path / "wrong").exists() and not (tmp_path / "wrong2").exists()

@@ -21,13 +21,11 @@ def test_physics_is_the_d4rl_ant():
     model = env.unwrapped.model
     assert model.opt.timestep == 0.02 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert env.unwrapped.frame_skip == 5 and env.unwrapped.dt == pytest.approx(0.1)
-    np.testing.assert_array_equal(
-        model.actuator_gear[:, 0], np.full(8, 30.0)
-    )  # D4RL: ctrlrange +-30, gear 1
+    # D4RL: ctrlrange +-30, gear 1
+    np.testing.assert_array_equal(model.actuator_gear[:, 0], np.full(8, 30.0))
     np.testing.assert_array_equal(model.actuator_ctrlrange, np.tile([-1.0, 1.0], (8, 1)))
-    ant_geoms = [
-        i for i in range(model.ngeom) if model.geom_bodyid[i] > 0
-    ]  # the ant's own geoms (not floor, walls)
+    # the ant's own geoms (not floor, walls)
+    ant_geoms = [i for i in range(model.ngeom) if model.geom_bodyid[i] > 0]
     np.testing.assert_allclose(
         model.geom_solref[ant_geoms], np.tile([0.02, 1.0], (len(ant_geoms), 1))
     )
@@ -42,9 +40,8 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
     env = tasks.make_env(task)
     obs, _ = env.reset(seed=3)
     data = env.unwrapped.data
-    np.testing.assert_allclose(
-        obs, np.concatenate([data.qpos, data.qvel]).astype(np.float32)
-    )  # 15 qpos ++ 14 qvel
+    # 15 qpos ++ 14 qvel
+    np.testing.assert_allclose(obs, np.concatenate([data.qpos, data.qvel]).astype(np.float32))
     assert np.abs(obs[:2]).max() <= 0.1  # the start cell (1, 1) is D4RL's origin, plus U(-0.1, 0.1)
     model = env.unwrapped.model
     blocks = {
@@ -60,18 +57,16 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
     }
     assert blocks == walls  # every wall where D4RL puts it: cell (i, j) at (4j - 4, 4i - 4)
     goals = []
-    for seed in range(
-        20
-    ):  # the goal: the centre of cell (6, 6), (20, 20), plus U(0, 1) + U(0, 0.5), redrawn per reset
+    # the goal: the centre of cell (6, 6), (20, 20), plus U(0, 1) + U(0, 0.5), redrawn per reset
+    for seed in range(20):
         env.reset(seed=seed)
         goals.append(env.unwrapped.goal.copy())
     goals = np.array(goals)
     assert (goals >= 20).all() and (goals <= 21.5).all() and len(np.unique(goals[:, 0])) == 20
     assert {tuple(int(v[0]) for v in tasks.maze_cell_of(task, goal)) for goal in goals} == {(6, 6)}
     unwrapped, outcomes = env.unwrapped, []
-    for distance in np.linspace(
-        0.3, 1.2, 46
-    ):  # the ant moves a little during the step: judge the distance after it
+    # the ant moves a little during the step: judge the distance after it
+    for distance in np.linspace(0.3, 1.2, 46):
         env.reset(seed=0)
         qpos = unwrapped.data.qpos.copy()
         qpos[:2] = unwrapped.goal + [distance, 0.0]
@@ -80,9 +75,8 @@ def test_observation_frame_goal_and_success_radius_are_d4rls():
         after = np.linalg.norm(unwrapped.data.qpos[:2] - unwrapped.goal)
         assert info["success"] == (after <= 0.5) == terminated == (reward == 1.0), (distance, after)
         outcomes.append((after, info["success"]))
-    assert any(
-        0.45 < after <= 0.5 and success for after, success in outcomes
-    )  # D4RL's 0.5, not gymnasium's 0.45
+    # D4RL's 0.5, not gymnasium's 0.45
+    assert any(0.45 < after <= 0.5 and success for after, success in outcomes)
     assert any(not success for _, success in outcomes)
 
 
@@ -95,9 +89,8 @@ def write_d4rl_frame_file(path, num_episodes=6, steps=100, seed=0):
     for episode in range(num_episodes):
         env.reset(seed=seed + episode)
         qpos = unwrapped.data.qpos.copy()
-        qpos[:2] = rng.uniform(
-            [-1.5, -1.5], [9.5, 1.5]
-        )  # anywhere along the corridor, cells (1, 1) to (1, 3)
+        # anywhere along the corridor, cells (1, 1) to (1, 3)
+        qpos[:2] = rng.uniform([-1.5, -1.5], [9.5, 1.5])
         unwrapped.set_state(qpos, unwrapped.data.qvel)
         obs = np.concatenate([unwrapped.data.qpos, unwrapped.data.qvel]).astype(np.float32)
         for t in range(steps):
@@ -148,14 +141,14 @@ def test_a_d4rl_frame_file_picks_the_d4rl_ant_and_lands_in_free_cells(tmp_path, 
 
 
 def test_data_picks_its_ant_and_a_forced_ant_that_does_not_hold_it_is_refused_with_the_fix(capsys):
-    task = tasks.TASKS[
-        "antmaze-medium-diverse-v2"
-    ]  # the gymnasium ant unless --ant or the data says otherwise
+    # the gymnasium ant unless --ant or the data says otherwise
+    task = tasks.TASKS["antmaze-medium-diverse-v2"]
     free = [
         (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
     ]
     rows, cols = len(task.maze_map), len(task.maze_map[0])
-    xy = {"d4rl": np.array([(4 * j - 4, 4 * i - 4) for i, j in free], dtype=float),  # the free cells' centres
+    # the free cells' centres
+    xy = {"d4rl": np.array([(4 * j - 4, 4 * i - 4) for i, j in free], dtype=float),
           "gymnasium": np.array([(4 * j + 2 - 2 * cols, 2 * rows - 4 * i - 2) for i, j in free], dtype=float)}  # fmt: skip
     for ant, other in (("d4rl", "gymnasium"), ("gymnasium", "d4rl")):
         assert tasks.ant_of_the_data(task, xy[ant], "data").ant == ant
@@ -186,9 +179,8 @@ def test_scripts_run_on_the_d4rl_ant_from_a_d4rl_file(tmp_path):
         and "--ant gymnasium" in refused.stderr
         and "Traceback" not in refused.stderr
     )
-    assert (
-        "the data lies in the d4rl ant's frame (100% there): pass --ant d4rl" in refused.stderr
-    )  # the fix
+    # the fix
+    assert "the data lies in the d4rl ant's frame (100% there): pass --ant d4rl" in refused.stderr
     assert not (tmp_path / "forced" / "runs").exists()
     wrong_domain = run_script(
         "explore_baseline.py",

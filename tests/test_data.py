@@ -38,9 +38,8 @@ def test_task_table_has_every_documented_name():
     ):
         assert name in tasks.TASKS
     assert tasks.TASKS["antmaze-large-diverse-v2"].dataset_id == "D4RL/antmaze/large-diverse-v1"
-    assert (
-        tasks.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"
-    )  # goal-agnostic data
+    # goal-agnostic data
+    assert tasks.TASKS["antmaze-large-diverse-v2-3"].dataset_id == "D4RL/antmaze/large-diverse-v1"
     assert tasks.TASKS["kitchen-mixed-v0"].kitchen_tasks == (
         "microwave",
         "kettle",
@@ -78,9 +77,8 @@ def test_start_and_goal_cells(name, goal_cell):
 def test_antmaze_observation_is_d4rl_layout():
     env = tasks.make_env(tasks.TASKS["antmaze-large-diverse-v2"])
     obs, _ = env.reset(seed=3)
-    assert (
-        obs.shape == (29,) and obs.dtype == np.float32
-    )  # 27-dim ant state without contact forces (P8), xy first
+    # 27-dim ant state without contact forces (P8), xy first
+    assert obs.shape == (29,) and obs.dtype == np.float32
     np.testing.assert_allclose(obs[:2], env.unwrapped.data.qpos[:2], atol=1e-6)
     np.testing.assert_allclose(
         obs[2:17],
@@ -141,9 +139,8 @@ def test_kitchen_envs_and_observation():
     obs, _ = train_env.reset(seed=0)
     qpos = train_env.unwrapped.data.qpos  # 9 robot joints, then 21 object joints
     assert obs.shape == (30,) and len(qpos) == 30
-    np.testing.assert_allclose(
-        obs, qpos, atol=0.02
-    )  # robot qpos + object qpos (the env adds small observation noise)
+    # robot qpos + object qpos (the env adds small observation noise)
+    np.testing.assert_allclose(obs, qpos, atol=0.02)
     assert (
         not train_env.unwrapped.remove_task_when_completed
         and not train_env.unwrapped.terminate_on_tasks_completed
@@ -285,6 +282,5 @@ def test_every_task_builds_and_the_task_module_needs_no_torch():
         assert obs.shape == env.observation_space.shape and np.isfinite(obs).all(), name
         env.close()
     code = "import sys, tasks; sys.exit('torch' in sys.modules)"
-    assert (
-        subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
-    )  # usable alone, without torch
+    # usable alone, without torch
+    assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0

@@ -40,10 +40,10 @@ def test_progress_says_warm_up_then_takes_its_eta_from_the_learning_speed(capsys
     clock.now = 1.0  # the warm-up: 1,000 random steps in 1 s
     progress.log(999, 1000, {}, None, math.nan, None)
     assert "warm-up, learning from step 1000" in capsys.readouterr().out
-    progress.log(
-        1000, 1001, {"qf_loss": torch.tensor(0.5)}, None, math.nan, None
-    )  # the first update
-    clock.now = 101.0  # learning: 1,000 steps in 100 s, so the last 1,000 take 100 s (the overall speed says 50 s)
+    # the first update
+    progress.log(1000, 1001, {"qf_loss": torch.tensor(0.5)}, None, math.nan, None)
+    # learning: 1,000 steps in 100 s, so the last 1,000 take 100 s (the overall speed says 50 s)
+    clock.now = 101.0
     progress.log(1999, 2000, {"qf_loss": torch.tensor(0.5)}, None, 0.5, None)
     assert "ETA 0.03 h" in capsys.readouterr().out
     assert ("losses/qf_loss", 2000) in progress.writer.scalars

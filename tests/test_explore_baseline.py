@@ -72,17 +72,12 @@ def test_runs_end_to_end(datasets, tmp_path):
     for tag in EXPECTED:
         assert tag in scalars, tag
     assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
-    assert [step for step, _ in scalars["eval/success_rate"]] == [
-        0,
-        200,
-        300,
-    ]  # at step 0, every 200, and at the end
-    assert (
-        len(scalars["losses/qf_loss"]) == 2
-    )  # logged every 100 steps once the updates started at step 100
-    saved = torch.load(
-        run_dir / "explore_baseline.pt", weights_only=True
-    )  # plain tensors and primitives only
+    # at step 0, every 200, and at the end
+    assert [step for step, _ in scalars["eval/success_rate"]] == [0, 200, 300]
+    # logged every 100 steps once the updates started at step 100
+    assert len(scalars["losses/qf_loss"]) == 2
+    # plain tensors and primitives only
+    saved = torch.load(run_dir / "explore_baseline.pt", weights_only=True)
     assert saved["args"]["env_id"] == "antmaze-tiny-v0" and "actor.mean.weight" in saved["agent"]
 
 
@@ -130,9 +125,8 @@ def test_resume_gives_the_same_losses(datasets, tmp_path):
     full, resumed = losses_of(full_dir), losses_of(resumed_dir)
     assert set(full) == set(resumed)
     for tag, values in full.items():
-        after = [
-            (step, value) for step, value in values if step > resumed_at
-        ]  # step 300 came before the checkpoint
+        # step 300 came before the checkpoint
+        after = [(step, value) for step, value in values if step > resumed_at]
         assert after and after == resumed[tag], tag
     # and resumed in its own folder, as the sweep runner does: the event files read as those of the uninterrupted run
     uninterrupted = {
@@ -183,9 +177,8 @@ def test_first_goal_env_step_is_the_first_successful_episode(tmp_path):
                "--total-timesteps", 1000, "--learning-starts", 1000, cwd=tmp_path)  # fmt: skip
     scalars = read_scalars(only_run(tmp_path))
     first_success = next(step for step, value in scalars["charts/episodic_success"] if value == 1.0)
-    assert scalars["charts/first_goal_env_step"] == [
-        (first_success, float(first_success))
-    ]  # logged at the env steps taken
+    # logged at the env steps taken
+    assert scalars["charts/first_goal_env_step"] == [(first_success, float(first_success))]
 
 
 def test_offline_ratio_bounds(datasets, tmp_path):
@@ -287,9 +280,8 @@ def test_utd_schedule_steps_critic_utd_times_and_actor_once():
         target_before, agent.critic_target.parameters(), agent.critic.parameters()
     ):
         assert not torch.equal(before, target) or torch.equal(before, online)
-        assert not torch.equal(target, online) or torch.equal(
-            before, online
-        )  # tau < 1: never all the way
+        # tau < 1: never all the way
+        assert not torch.equal(target, online) or torch.equal(before, online)
     assert agent.log_alpha.exp().item() != pytest.approx(0.05, abs=0)
 
 
@@ -370,9 +362,8 @@ def test_target_critic_choice_is_random_per_minibatch():
             settings,
             (recording_critic_loss, explore.actor_loss_fn),
         )
-    assert len(chosen) == 24 and all(
-        len(set(members)) == 2 for members in chosen
-    )  # 2 distinct critics, every minibatch
+    # 2 distinct critics, every minibatch
+    assert len(chosen) == 24 and all(len(set(members)) == 2 for members in chosen)
     assert len(set(chosen)) > 10  # drawn anew for every minibatch
 
 

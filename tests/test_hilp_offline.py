@@ -85,9 +85,8 @@ def test_goal_sampler():
     assert (goals[~trajectory] >= 0).all() and (goals <= 299).all()
     # 62.5% trajectory goals, plus the random goals that happen to land in 150..199 (37.5% x 50/300)
     assert trajectory.float().mean().item() == pytest.approx(0.625 + 0.375 * 50 / 300, abs=0.015)
-    assert (
-        goals == 199
-    ).float().mean().item() > 0.3  # offsets past the episode end are capped at its last state
+    # offsets past the episode end are capped at its last state
+    assert (goals == 199).float().mean().item() > 0.3
     offsets = (goals[trajectory] - 150).float()
     assert 10 < offsets.mean().item() < 40  # geometric(0.01) capped at 49
     assert success.mean().item() == pytest.approx((goals == 150).float().mean().item())
@@ -103,9 +102,8 @@ def test_value_loss_conventions():
     hilp = hilp_offline.HILP(3, 2, 16, 4)
     obs = torch.randn(5, 3)
     values = hilp.values(hilp.phi, obs, obs)
-    assert values.shape == (2, 5) and torch.allclose(
-        values, torch.full_like(values, -(1e-6**0.5))
-    )  # V(s, s) = 0
+    # V(s, s) = 0
+    assert values.shape == (2, 5) and torch.allclose(values, torch.full_like(values, -(1e-6**0.5)))
     other = hilp.values(hilp.phi, obs, torch.randn(5, 3))
     assert (other < 0).all()  # V = -distance <= 0, and the reward is -1 per step with 0 at the goal
     assert hilp_offline.expectile_loss(
@@ -179,9 +177,8 @@ def test_skill_sampling_per_batch_or_fixed(fixed, tmp_path, monkeypatch):
     hilp = hilp_offline.HILP(3, 2, 16, 4)
     hilp_offline.pretrain_hilp(hilp, random_dataset(), args, "fake_run", "cpu")
     assert len(seen) == 3 and all(s.shape == (8, 4) for s in seen)
-    assert (
-        all(torch.equal(seen[0], s) for s in seen) == fixed
-    )  # the fork's behaviour only with the flag
+    # the fork's behaviour only with the flag
+    assert all(torch.equal(seen[0], s) for s in seen) == fixed
 
 
 def test_skill_critic_target_uses_the_current_phi_and_skill_value():
@@ -196,9 +193,8 @@ def test_skill_critic_target_uses_the_current_phi_and_skill_value():
         hilp, batch, torch.randn(6, 3), torch.zeros(6), skills, Settings
     )
     with torch.no_grad():
-        reward = ((hilp.phi[0](next_obs) - hilp.phi[0](obs)) * skills).sum(
-            -1
-        )  # phi_1, current parameters
+        # phi_1, current parameters
+        reward = ((hilp.phi[0](next_obs) - hilp.phi[0](obs)) * skills).sum(-1)
         target = reward + 0.99 * hilp.skill_value(next_obs, skills).squeeze(-1)  # no done mask
         q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
     assert losses["skill_critic_loss"].item() == pytest.approx(
@@ -247,9 +243,8 @@ def test_pretraining_resumes_from_its_checkpoint(datasets, tmp_path):
     )
     resumed_dir = only_run(tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(resumed_dir)
-    assert (
-        resumed["offline/hilp_value_loss"] == full["offline/hilp_value_loss"][-1:]
-    )  # step 40, the same value
+    # step 40, the same value
+    assert resumed["offline/hilp_value_loss"] == full["offline/hilp_value_loss"][-1:]
     skills = [
         torch.load(d / "skills.pt", weights_only=True)["skills"] for d in (full_dir, resumed_dir)
     ]

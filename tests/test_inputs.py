@@ -66,9 +66,8 @@ def test_every_numeric_flag_has_a_range_and_the_same_one_everywhere(name):
 def test_every_numeric_flag_outside_its_range_is_refused_by_name(name, capsys):
     module = SCRIPTS[name]
     experiment.check_flags(module.Args(), module.FLAG_RANGES)  # the defaults pass
-    base = module.Args(
-        **({"offline_ratio": 0.0} if "offline_ratio" in module.FLAG_RANGES else {})
-    )  # no cross-check
+    # no cross-check
+    base = module.Args(**({"offline_ratio": 0.0} if "offline_ratio" in module.FLAG_RANGES else {}))
     for field, interval in module.FLAG_RANGES.items():
         integer = int in typing.get_args(module.Args.__dataclass_fields__[field].type) or (
             module.Args.__dataclass_fields__[field].type is int

@@ -22,14 +22,12 @@ def test_runs_end_to_end_without_offline_data_online(datasets, tmp_path):
     for tag in ("offline/recon_loss", "offline/kl_loss", "charts/SPS", "charts/coverage", "eval/success_rate",
                 "losses/qf_loss", "losses/actor_loss", "losses/rnd_loss"):  # fmt: skip
         assert tag in scalars, tag
-    assert not any(
-        tag.startswith("losses/rm_") for tag in scalars
-    )  # no reward model: nothing offline to label
+    # no reward model: nothing offline to label
+    assert not any(tag.startswith("losses/rm_") for tag in scalars)
     assert all(math.isfinite(value) for values in scalars.values() for _, value in values)
     assert (run_dir / "skills.pt").exists() and "segments of 4 steps" in result.stdout
-    assert (
-        "offline_ratio" not in online_traj_skill.Args.__dataclass_fields__
-    )  # online minibatches only, by construction
+    # online minibatches only, by construction
+    assert "offline_ratio" not in online_traj_skill.Args.__dataclass_fields__
 
 
 def test_skills_are_interchangeable_with_supe(datasets, supe_run, tmp_path):

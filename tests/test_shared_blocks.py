@@ -68,12 +68,8 @@ def check_blocks(folder, required, files):
                 raise AssertionError(
                     f"[shared:{block}] differs between {owners[0]} and {name}:\n{diff}"
                 )
-    for (
-        name,
-        found,
-    ) in (
-        parsed.items()
-    ):  # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
+    # a block that only one file has is not shared: it belongs in REQUIRED or nowhere
+    for name, found in parsed.items():
         for block in found:
             assert block in required, f"{name} has [shared:{block}], which REQUIRED does not list"
 
@@ -136,9 +132,8 @@ def write(source, folder=REPO, required=REQUIRED):
         stale = [name for name, body in others.items() if body != edited]
         if not stale:
             continue
-        second = [
-            name for name in stale if others[name] != base
-        ]  # neither the edit nor the committed version
+        # neither the edit nor the committed version
+        second = [name for name in stale if others[name] != base]
         if second:
             refused.append(
                 f"[shared:{block}] of {', '.join(second)} was edited too (or is missing): merge by hand"
@@ -175,9 +170,8 @@ def test_write_copies_an_edit_and_refuses_to_overwrite_a_second_one(tmp_path, ca
         and "return 2" in (tmp_path / "b.py").read_text()
     )
     assert "[shared:demo] of c.py was edited too" in capsys.readouterr().err
-    replace_block(
-        tmp_path / "b.py", "demo", body.replace("1", "5")
-    )  # two owners, both edited: the other edit is kept
+    # two owners, both edited: the other edit is kept
+    replace_block(tmp_path / "b.py", "demo", body.replace("1", "5"))
     assert (
         not write("a.py", tmp_path, {"demo": ["a.py", "b.py"]})
         and "return 5" in (tmp_path / "b.py").read_text()
@@ -201,9 +195,8 @@ def sizes():
     for name in ALL:
         text = (REPO / name).read_text()
         total = text.count("\n")
-        found = {
-            block: body.count("\n") + 2 for block, body in blocks(REPO / name).items()
-        }  # with the two markers
+        # with the two markers
+        found = {block: body.count("\n") + 2 for block, body in blocks(REPO / name).items()}
         shared_plumbing = sum(lines for block, lines in found.items() if block in plumbing)
         algorithm = sum(lines for block, lines in found.items() if block not in plumbing)
         print(

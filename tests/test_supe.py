@@ -89,9 +89,8 @@ def test_online_phase_resumes_with_the_same_losses(datasets, supe_run, tmp_path)
     run_script("supe.py", *args, "--resume", full_dir / "checkpoint.pt", cwd=tmp_path / "resumed")
     full, resumed = read_scalars(full_dir), read_scalars(only_run(tmp_path / "resumed"))
     for tag in [tag for tag in full if tag.startswith("losses/")]:
-        assert [v for v in full[tag] if v[0] > 200] == resumed[tag], (
-            tag
-        )  # logged at 200: before the checkpoint
+        # logged at 200: before the checkpoint
+        assert [v for v in full[tag] if v[0] > 200] == resumed[tag], tag
 
 
 def test_a_resumed_run_logs_what_an_uninterrupted_run_logs(datasets, supe_run, tmp_path):
@@ -150,14 +149,8 @@ def test_seed_reproducible(datasets, tmp_path):
 def test_segment_starts_respect_episode_ends():
     ends = np.zeros(12, dtype=bool)
     ends[[4, 11]] = True  # episodes 0..4 and 5..11
-    assert supe.segment_starts(ends, 4).tolist() == [
-        0,
-        1,
-        5,
-        6,
-        7,
-        8,
-    ]  # 1..4 ends exactly at the episode end
+    # 1..4 ends exactly at the episode end
+    assert supe.segment_starts(ends, 4).tolist() == [0, 1, 5, 6, 7, 8]
     assert supe.segment_starts(ends, 1).tolist() == list(range(12))
     assert supe.segment_starts(ends, 2).tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9, 10]
 
@@ -219,12 +212,8 @@ def test_relabelled_transition():
     dataset, horizon = tiny_dataset(), 4
     vae = supe.SkillVAE(3, 2, 16, 5, horizon)
     starts = supe.segment_starts(dataset.episode_ends, horizon)
-    assert starts.tolist() == [
-        0,
-        1,
-        2,
-        3,
-    ]  # 4..6 would cross the terminal episode end at 6; 7.. leave the data
+    # 4..6 would cross the terminal episode end at 6; 7.. leave the data
+    assert starts.tolist() == [0, 1, 2, 3]
     hl = supe.relabel_segments(dataset, starts, vae, horizon, 0.99, "cpu")
     k = list(starts).index(3)  # the segment 3..6 ends in the terminal state
     index = torch.arange(3, 7)
@@ -303,13 +292,11 @@ def test_vae_loss_terms_and_gradients():
     assert kl.item() == pytest.approx(expected_kl.sum(-1).mean().item(), rel=1e-5)
     assert loss.item() == pytest.approx(recon.item() + 0.1 * kl.item(), rel=1e-5)
     loss.backward()
-    assert (
-        vae.prior.mean.weight.grad.abs().sum() > 0
-    )  # the prior trains through the KL (no stop-gradient)
+    # the prior trains through the KL (no stop-gradient)
+    assert vae.prior.mean.weight.grad.abs().sum() > 0
     hidden = vae.encoder.gru.bias_hh_l0.shape[0] // 3
-    assert (
-        vae.encoder.gru.bias_hh_l0.grad[: 2 * hidden].abs().sum() == 0
-    )  # flax's GRU has no r/z recurrent bias
+    # flax's GRU has no r/z recurrent bias
+    assert vae.encoder.gru.bias_hh_l0.grad[: 2 * hidden].abs().sum() == 0
 
 
 def test_prior_kl_actor_loss():

@@ -45,22 +45,18 @@ def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets
     infos = episodes[0].infos
     assert infos["goal"].shape == (1001, 2) and infos["success"].shape == (1001,)
     np.testing.assert_array_equal(infos["success"][1:], episodes[0].rewards > 0)
-    switches = np.flatnonzero(
-        (infos["goal"][1:] != infos["goal"][:-1]).any(1)
-    )  # goal[t + 1] differs from goal[t]
-    assert (
-        len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()
-    )  # when reached
-    assert (
-        episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]
-    ).all()  # stale (P6)
+    # goal[t + 1] differs from goal[t]
+    switches = np.flatnonzero((infos["goal"][1:] != infos["goal"][:-1]).any(1))
+    # when reached
+    assert len(switches) > 3 and switches.tolist() == np.flatnonzero(infos["success"][1:]).tolist()
+    # stale (P6)
+    assert (episodes[0].observations["desired_goal"][switches + 1] == infos["goal"][switches]).all()
     cells = set(
         zip(*tasks.maze_cell_of(tasks.TASKS["pointmaze-umaze-v2"], first.observations[:, :2]))
     )
     assert cells == {(1, 1), (1, 2), (1, 3), (2, 3), (3, 1), (3, 2), (3, 3)}
-    eval_env = dataset.recover_environment(
-        eval_env=True
-    ).unwrapped  # the task's start and goal, ending at the goal
+    # the task's start and goal, ending at the goal
+    eval_env = dataset.recover_environment(eval_env=True).unwrapped
     assert eval_env.continuing_task is False and eval_env.maze.maze_map[3][1] == "g"
 
 
@@ -74,9 +70,8 @@ def test_planner_waypoints_follow_the_maze():
     # the U maze: from (1,1) the way to (3,1) goes right first, not through the wall below
     assert planner.cell_of(planner.waypoint(start, goal)) == (1, 2)
     assert planner.cell_of(planner.waypoint(planner.centre_of((2, 3)), goal)) == (3, 3)
-    np.testing.assert_allclose(
-        planner.waypoint(planner.centre_of((3, 1)), goal), goal
-    )  # the final leg: the goal itself
+    # the final leg: the goal itself
+    np.testing.assert_allclose(planner.waypoint(planner.centre_of((3, 1)), goal), goal)
 
 
 def load_tool(name):
@@ -221,9 +216,8 @@ def write_fake_run(folder, successes, first_goal, finished=True, coverage=None):
     writer = SummaryWriter(str(folder / "runs" / "fake"))
     for index, value in enumerate(successes):
         writer.add_scalar("eval/success_rate", value, index * 1000)
-        if coverage is not None and index < len(
-            coverage
-        ):  # beside each evaluation, as the scripts log it on mazes
+        # beside each evaluation, as the scripts log it on mazes
+        if coverage is not None and index < len(coverage):
             writer.add_scalar("charts/coverage", coverage[index], index * 1000)
     if first_goal is not None:
         writer.add_scalar("charts/first_goal_env_step", first_goal, first_goal)
@@ -251,12 +245,10 @@ def test_report_on_a_fake_sweep(tmp_path):
                 write_fake_run(
                     folder, np.clip(np.array(success) + shift, 0, 1), goal, coverage=coverage
                 )
-    write_fake_run(
-        sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False
-    )  # still running: left out
-    (sweep / "Slow" / "method.txt").write_text(
-        "Slow w/ Data\n"
-    )  # the runner's label of the folder Slow
+    # still running: left out
+    write_fake_run(sweep / "Fast" / "task-a" / "seed9", [0.0, 0.0], None, finished=False)
+    # the runner's label of the folder Slow
+    (sweep / "Slow" / "method.txt").write_text("Slow w/ Data\n")
     for code_file in sweep.glob("*/*/seed*/"):
         (code_file / "code.txt").write_text(("c" if code_file.name == "seed9" else "a") * 40 + "\n")
     (sweep / "Slow" / "task-b" / "seed2" / "code.txt").write_text(
@@ -269,9 +261,8 @@ def test_report_on_a_fake_sweep(tmp_path):
         [*report, "--sweep", str(sweep), "--out", str(out)], check=True, capture_output=True
     )
     table = (out / "first_goal.md").read_text()
-    assert (
-        "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table
-    )  # Fast bold; Slow censored
+    # Fast bold; Slow censored
+    assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table
     # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
     assert (
         "; code: aaaaaaaaaa (11 runs), bbbbbbbbbb with uncommitted changes (1 run), unknown (not a git checkout) (1 run)."
@@ -325,9 +316,8 @@ def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_output
     report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "50"]
     out, user_file = tmp_path / "out", tmp_path / "out" / "notes_coverage.png"
 
-    def sweep_and_report(
-        name, tasks, coverage_in, partly
-    ):  # partly: seed 0 of the other tasks logs coverage
+    # partly: seed 0 of the other tasks logs coverage
+    def sweep_and_report(name, tasks, coverage_in, partly):
         for task in tasks:
             for seed in (0, 1):
                 logs = task in coverage_in or (partly and seed == 0)
@@ -340,9 +330,8 @@ def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_output
         )
 
     sweep_and_report("first", ("task-a", "task-b"), ("task-a", "task-b"), partly=False)
-    user_file.write_bytes(
-        b"not the report's"
-    )  # a file of the user's, named as a report might name one
+    # a file of the user's, named as a report might name one
+    user_file.write_bytes(b"not the report's")
     sweep_and_report("second", ("task-b",), (), partly=True)
     assert {path.name for path in out.glob("*.png")} == {
         "task-b.png",
@@ -350,17 +339,15 @@ def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_output
         "notes_coverage.png",
     }
     assert user_file.read_bytes() == b"not the report's"
-    coverage = (
-        out / "coverage.md"
-    ).read_text()  # rewritten: it names the task left out, and has no table
+    # rewritten: it names the task left out, and has no table
+    coverage = (out / "coverage.md").read_text()
     assert (
         "Left out, as some of their runs logged no coverage: task-b." in coverage
         and "| task-a" not in coverage
     )
     assert "No task has coverage in every run." in coverage
-    sweep_and_report(
-        "third", ("task-b",), (), partly=False
-    )  # no run logs coverage: no coverage.md at all
+    # no run logs coverage: no coverage.md at all
+    sweep_and_report("third", ("task-b",), (), partly=False)
     assert not (out / "coverage.md").exists() and (out / "task-b.png").exists()
 
 
@@ -419,10 +406,8 @@ def test_stratified_bootstrap_resamples_within_tasks():
     point, interval = report.interval_estimates(
         {"m": np.stack([np.ones(5), np.zeros(5)], 1)}, report.iqm, 200, 0
     )
-    assert point["m"].tolist() == [0.5] and interval["m"].ravel().tolist() == [
-        0.5,
-        0.5,
-    ]  # each task keeps its 5 seeds
+    # each task keeps its 5 seeds
+    assert point["m"].tolist() == [0.5] and interval["m"].ravel().tolist() == [0.5, 0.5]
     point, interval = report.interval_estimates(
         {"m": np.array([[0.0, 1.0, 0.5, 0.2]]).T}, report.iqm, 500, 0
     )
@@ -432,17 +417,14 @@ def test_stratified_bootstrap_resamples_within_tasks():
     first, again, other = (
         report.interval_estimates(scores, report.iqm, 300, seed)[1]["m"] for seed in (0, 0, 1)
     )
-    assert np.array_equal(first, again) and not np.array_equal(
-        first, other
-    )  # --seed fixes the resamples
+    # --seed fixes the resamples
+    assert np.array_equal(first, again) and not np.array_equal(first, other)
 
 
 def test_report_probability_of_improvement_over_the_shared_tasks():
     report = load_tool("report")
-    better, worse = (
-        [0.6, 0.7, 0.8],
-        [0.1, 0.3],
-    )  # every run of one above every run of the other; seed counts may differ
+    # every run of one above every run of the other; seed counts may differ
+    better, worse = [0.6, 0.7, 0.8], [0.1, 0.3]
     scores = {
         "A": {"t1": better, "t2": better},
         "B": {"t1": worse, "t2": worse},
@@ -493,9 +475,8 @@ def test_seeds_are_aligned_by_env_step_not_by_index():
 
 def test_identical_censored_samples_tie_with_the_best():
     report = load_tool("report")
-    censored = np.array(
-        [50_000.0, 50_000.0, 50_000.0]
-    )  # no spread: Welch's t-test is undefined (nan)
+    # no spread: Welch's t-test is undefined (nan)
+    censored = np.array([50_000.0, 50_000.0, 50_000.0])
     assert not report.differs(censored, censored.copy())
     assert report.differs(censored, np.array([1_000.0, 1_000.0, 1_000.0]))
     assert report.differs(
@@ -513,10 +494,8 @@ def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():
         return [{"first_goal": goal, "length": length} for goal in first_goals]
 
     rng = np.random.default_rng(0)
-    finished = {
-        ("A", "t"): runs("A", 30_000, 32_000),
-        ("B", "t"): runs("B", None, None),
-    }  # B never: 150k, a bound
+    # B never: 150k, a bound
+    finished = {("A", "t"): runs("A", 30_000, 32_000), ("B", "t"): runs("B", None, None)}
     row = report.first_goal_table(finished, ["A", "B"], ["t"], 100, rng)[-1]
     assert row.startswith("| t | **31,000 [") and "| >150,000 [150,000, 150,000] |" in row
     # B still running at 15k env steps without a goal: it may yet beat A or not, so the row ranks nobody
@@ -556,7 +535,8 @@ def test_hilp_probe_zero_shot_steers_by_phi_of_goal_minus_phi_of_state(sample):
     corridor = ((1,) * 6, (1, 0, 0, "g", "r", 1), (1,) * 6)
     task = tasks.Task("corridor", "pointmaze", "PointMaze_UMaze-v3", 100, None, corridor)
 
-    class StraightToGoal:  # phi = xy and the skill executed as the action: reaches the goal of an open corridor
+    # phi = xy and the skill executed as the action: reaches the goal of an open corridor
+    class StraightToGoal:
         def __init__(self):
             self.seen = []
 
@@ -628,12 +608,10 @@ def test_constant_push_reaches_a_goal_straight_ahead_and_not_one_behind():
     task = tasks.TASKS["pointmaze-tiny-v0"]  # the goal is the cell right of the start
     reached = constant_push.push(task, np.array([1.0, 0.0], np.float32), seed=0)
     assert reached is not None and 1 < reached < task.max_episode_steps
-    assert (
-        constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None
-    )  # into the wall behind
-    assert (
-        constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None
-    )  # across the corridor
+    # into the wall behind
+    assert constant_push.push(task, np.array([-1.0, 0.0], np.float32), seed=0) is None
+    # across the corridor
+    assert constant_push.push(task, np.array([0.0, 1.0], np.float32), seed=0) is None
 
 
 def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):

@@ -177,15 +177,13 @@ def execute(run, threads_per_run=1):
     checkpoint = run.checkpoint()
     if checkpoint:
         argv += ["--resume", os.path.abspath(checkpoint)]
-    with open(
-        os.path.join(run.folder, "command.txt"), "a"
-    ) as file:  # the first line is the original command
+    # the first line is the original command
+    with open(os.path.join(run.folder, "command.txt"), "a") as file:
         file.write(shlex.join(argv) + "\n")
     with open(os.path.join(run.folder, "code.txt"), "a") as file:
         file.write(code_version() + "\n")
-    Path(run.folder, "..", "..", "method.txt").write_text(
-        run.method + "\n"
-    )  # the label, for the report's legend
+    # the label, for the report's legend
+    Path(run.folder, "..", "..", "method.txt").write_text(run.method + "\n")
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads_per_run)}
     print(
         f"start {run.method} {run.task} seed {run.seed}" + (" (resuming)" if checkpoint else ""),

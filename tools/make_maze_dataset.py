@@ -134,9 +134,8 @@ class AntController:
 
     def __init__(self, path):
         repo_relative = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", path)
-        path = (
-            path if os.path.isfile(path) or os.path.isabs(path) else repo_relative
-        )  # the committed expert, from anywhere
+        # the committed expert, from anywhere
+        path = path if os.path.isfile(path) or os.path.isabs(path) else repo_relative
         if not os.path.isfile(path):
             fail(
                 f"--expert {path} does not exist: train it with tools/train_ant_expert.py (its actor.pt)"
@@ -220,9 +219,8 @@ def print_progress(args, index, num_episodes, start, goals_reached):
 
 def collect(args, task):
     env = make_collection_env(task, args.episode_length)
-    planner = WaypointPlanner(
-        task.maze_map, scale=env.unwrapped.maze.maze_size_scaling
-    )  # AntMaze: 4 m cells
+    # AntMaze: 4 m cells
+    planner = WaypointPlanner(task.maze_map, scale=env.unwrapped.maze.maze_size_scaling)
     controller = PointController(args.kp, args.kd)
     rng = np.random.default_rng(args.seed)
     num_episodes = -(-args.num_steps // args.episode_length)
@@ -369,9 +367,8 @@ if __name__ == "__main__":
     root = os.path.abspath(
         os.environ.get("MINARI_DATASETS_PATH", os.path.expanduser("~/.minari/datasets"))
     )
-    os.environ["MINARI_DATASETS_PATH"] = (
-        root  # minari 0.5.4 doubles a relative root when it writes the data file
-    )
+    # minari 0.5.4 doubles a relative root when it writes the data file
+    os.environ["MINARI_DATASETS_PATH"] = root
     try:  # before minutes of collection, not after
         os.makedirs(root, exist_ok=True)
         tempfile.TemporaryFile(dir=root).close()
@@ -379,18 +376,16 @@ if __name__ == "__main__":
         fail(f"cannot write datasets under {root} ({error.strerror}); set MINARI_DATASETS_PATH")
     torch.set_num_threads(1)  # one small forward pass per step: more threads only contend
     if task.domain == "antmaze":
-        AntController(
-            args.expert
-        )  # a missing or foreign expert is refused before anything is collected
+        # a missing or foreign expert is refused before anything is collected
+        AntController(args.expert)
     import minari
 
     if dataset_id in minari.list_local_datasets():
         if not args.overwrite:
             fail(f"{dataset_id} exists under {root}; pass --overwrite to replace it")
         minari.delete_dataset(dataset_id)
-    if (
-        task.domain == "antmaze"
-    ):  # the D4RL ant's env is not registered: the dataset carries its spaces instead
+    # the D4RL ant's env is not registered: the dataset carries its spaces instead
+    if task.domain == "antmaze":
         env, episodes, quality = collect_ant(args, task)
         summary = quality_summary(quality)
         spaces = dict(observation_space=env.observation_space, action_space=env.action_space)

@@ -106,24 +106,20 @@ def load_sweep(sweep, include_unfinished=False):
             unfinished.append(os.path.relpath(seed_dir, sweep))
             continue
         method, task = seed_dir.split(os.sep)[-3:-1]
-        label_file = os.path.join(
-            sweep, method, "method.txt"
-        )  # the runner's label ("Online w/ HILP Skills")
+        # the runner's label ("Online w/ HILP Skills")
+        label_file = os.path.join(sweep, method, "method.txt")
         method = Path(label_file).read_text().strip() if os.path.exists(label_file) else method
         scalars = read_scalars(run_dirs[-1])
-        code_file = os.path.join(
-            seed_dir, "code.txt"
-        )  # the runner's record of the commits that ran it
+        # the runner's record of the commits that ran it
+        code_file = os.path.join(seed_dir, "code.txt")
         if "eval/success_rate" not in scalars:
             continue
         steps, success = map(np.array, zip(*scalars["eval/success_rate"]))
         first_goal = scalars.get("charts/first_goal_env_step")
-        coverage = dict(
-            scalars.get("charts/coverage", [])
-        )  # logged beside each evaluation on mazes
-        coverage = np.array(
-            [coverage.get(step, np.nan) for step in steps]
-        )  # NaN: not logged (yet) at that eval
+        # logged beside each evaluation on mazes
+        coverage = dict(scalars.get("charts/coverage", []))
+        # NaN: not logged (yet) at that eval
+        coverage = np.array([coverage.get(step, np.nan) for step in steps])
         coverage = None if np.isnan(coverage).all() else coverage
         results.setdefault((method, task), []).append({
             "method": method, "task": task, "seed": int(seed_dir.rsplit("seed", 1)[1]), "steps": steps, "success": success,
@@ -222,9 +218,8 @@ def plot_task(
         if not runs:
             continue
         steps, values = align_seeds(runs, key)
-        logged = ~np.isnan(values).any(
-            0
-        )  # a point some seed has not logged (a live run's coverage) is dropped
+        # a point some seed has not logged (a live run's coverage) is dropped
+        logged = ~np.isnan(values).any(0)
         steps, values = steps[logged], values[:, logged]
         if not len(steps):
             continue
@@ -413,9 +408,8 @@ def plot_performance_profile(rows, methods, path, resamples, seed):
         for method, s in scores_by_task(rows, "final_success").items()
     }
     thresholds = np.linspace(0, 1, 51)
-    np.random.seed(
-        seed
-    )  # as in interval_estimates: create_performance_profile takes no random state at all
+    # as in interval_estimates: create_performance_profile takes no random state at all
+    np.random.seed(seed)
     profiles, intervals = rly.create_performance_profile(final, thresholds, reps=resamples)
     figure, axis = plt.subplots(figsize=(8, 4))
     plot_utils.plot_performance_profiles(
@@ -465,9 +459,8 @@ def code_versions(results):
             for version in run["code"]:
                 counts[version] = counts.get(version, 0) + 1
 
-    def short(
-        version,
-    ):  # a commit to its first 10 digits, keeping "with uncommitted changes"; "unknown (...)" as is
+    # a commit to its first 10 digits, keeping "with uncommitted changes"; "unknown (...)" as is
+    def short(version):
         commit, _, rest = version.partition(" ")
         return (commit[:10] if len(commit) == 40 else commit) + (f" {rest}" if rest else "")
 

@@ -176,9 +176,8 @@ class MazeDirectionalAnt(gym.Wrapper):
     a random free cell. The episode ends, as on the open floor, when the torso leaves the healthy height range [0.2, 1]."""
 
     def __init__(self, env, maze_map, seed, end_when_flipped):
-        from make_maze_dataset import (
-            WaypointPlanner,
-        )  # the generator's planner, so the commands are the data's
+        # the generator's planner, so the commands are the data's
+        from make_maze_dataset import WaypointPlanner
 
         super().__init__(env)
         self.planner = WaypointPlanner(maze_map, scale=4.0, d4rl_frame=True)
@@ -229,10 +228,8 @@ class MazeDirectionalAnt(gym.Wrapper):
 def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, maze=None):
     if maze is not None:
         tools = Path(__file__).resolve().parent
-        for folder in (
-            str(tools.parent),
-            str(tools),
-        ):  # the data generator's planner and the scripts' D4RL-ant maze
+        # the data generator's planner and the scripts' D4RL-ant maze
+        for folder in (str(tools.parent), str(tools)):
             if folder not in sys.path:
                 sys.path.insert(0, folder)
         from tasks import TASKS, D4RLAntMaze
@@ -261,9 +258,8 @@ def mlp(in_dim, hidden_dim, out_dim=None):
     if out_dim is not None:
         layers.append(nn.Linear(hidden_dim, out_dim))
     for layer in layers:
-        if isinstance(
-            layer, nn.Linear
-        ):  # variance scaling 1.0, fan_avg, uniform (flax's default_init in OGBench)
+        # variance scaling 1.0, fan_avg, uniform (flax's default_init in OGBench)
+        if isinstance(layer, nn.Linear):
             nn.init.xavier_uniform_(layer.weight)
             nn.init.zeros_(layer.bias)
     return nn.Sequential(*layers)
@@ -278,9 +274,8 @@ class Actor(nn.Module):
         self.mean = nn.Linear(hidden_dim, action_dim)
         self.log_std = nn.Linear(hidden_dim, action_dim)
         for head in (self.mean, self.log_std):
-            nn.init.xavier_uniform_(
-                head.weight, gain=0.1
-            )  # variance scaling 0.01 -> gain sqrt(0.01)
+            # variance scaling 0.01 -> gain sqrt(0.01)
+            nn.init.xavier_uniform_(head.weight, gain=0.1)
             nn.init.zeros_(head.bias)
 
     def forward(self, obs):
@@ -295,9 +290,8 @@ class Actor(nn.Module):
         log_prob = (-0.5 * ((pre_tanh - mean) / std) ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(
             -1
         )
-        log_prob = log_prob - (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(
-            -1
-        )  # tanh's Jacobian
+        # tanh's Jacobian
+        log_prob = log_prob - (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
         return action, log_prob
 
     @torch.no_grad()
@@ -429,9 +423,8 @@ def save_checkpoint(path, args, step, agent, buffer, env, episode):
             "agent": agent.state_dict(),
             "optimizer": agent.optimizer.state_dict(),
             "buffer": {
-                name: torch.from_numpy(
-                    getattr(buffer, name)[: buffer.size].copy()
-                )  # the filled part only
+                # the filled part only
+                name: torch.from_numpy(getattr(buffer, name)[: buffer.size].copy())
                 for name in ("obs", "next_obs", "actions", "rewards", "masks")
             },
             "rng": {
