@@ -213,11 +213,9 @@ class EnsembleLinear(nn.Module):
         flax_init_(self.weight)
 
     def forward(self, x, members=None):
-        weight, bias = (
-            (self.weight, self.bias)
-            if members is None
-            else (self.weight[members], self.bias[members])
-        )
+        weight, bias = self.weight, self.bias
+        if members is not None:  # only the chosen members compute
+            weight, bias = weight[members], bias[members]
         if x.dim() == 2:  # the same input for every member
             x = x.expand(weight.shape[0], *x.shape)
         # compiled, the bias add fuses into the next kernel (baddbmm copies it first)
@@ -384,24 +382,14 @@ class RLPDAgent(nn.Module):
         }
 
 
-def critic_loss_fn(
-    critic,
-    critic_target,
-    batch,
-    next_actions,
-    next_log_probs,
-    target_members,
-    alpha,
-    gamma,
-    backup_entropy,
-):
+def critic_loss_fn(agent, batch, next_actions, next_log_probs, members, alpha, args):
     with torch.no_grad():
-        # REDQ-style target: min over a random subset of the target critics (a single random critic when num_min_qs=1)
-        next_q = critic_target(batch.next_observations, next_actions, target_members).min(0).values
-        if backup_entropy:
+        # REDQ-style target: the min over a random subset of the target critics (one when num_min_qs=1)
+        next_q = agent.critic_target(batch.next_observations, next_actions, members).min(0).values
+        if args.backup_entropy:
             next_q = next_q - alpha * next_log_probs
-        target_q = batch.rewards + gamma * batch.masks * next_q
-    q = critic(batch.observations, batch.actions)
+        target_q = batch.rewards + args.gamma * batch.masks * next_q
+    q = agent.critic(batch.observations, batch.actions)
     return (q - target_q).pow(2).mean(), q.mean()
 
 
@@ -412,34 +400,21 @@ def actor_loss_fn(actor, critic, obs, alpha):
 
 
 def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_loss_fn)):
-    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak step,
-    then one actor step and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
-    actor, critic, critic_target, log_alpha = (
-        agent.actor,
-        agent.critic,
-        agent.critic_target,
-        agent.log_alpha,
-    )
+    """One update call: `utd_ratio` critic steps on consecutive minibatches, each followed by a Polyak
+    step, then one actor and one temperature step on the last minibatch (SUPE's sac_learner.update)."""
     critic_loss, actor_loss = loss_fns
-    alpha = log_alpha.exp().detach()
+    alpha = agent.log_alpha.exp().detach()
     # the actor does not change during the critic steps: sample every next action at once
     with torch.no_grad():
-        next_actions, next_log_probs = actor.sample(batch.next_observations)
-    critic_params, target_params = list(critic.parameters()), list(critic_target.parameters())
-    size = args.batch_size
+        next_actions, next_log_probs = agent.actor.sample(batch.next_observations)
+    critic_params = list(agent.critic.parameters())
+    target_params = list(agent.critic_target.parameters())
     for i in range(args.utd_ratio):
-        minibatch = Batch(*(x[i * size : (i + 1) * size] for x in batch))
+        rows = slice(i * args.batch_size, (i + 1) * args.batch_size)
+        minibatch = Batch(*(x[rows] for x in batch))
         members = torch.randperm(args.num_qs, device=alpha.device)[: args.num_min_qs]
         qf_loss, q_values = critic_loss(
-            critic,
-            critic_target,
-            minibatch,
-            next_actions[i * size : (i + 1) * size],
-            next_log_probs[i * size : (i + 1) * size],
-            members,
-            alpha,
-            args.gamma,
-            args.backup_entropy,
+            agent, minibatch, next_actions[rows], next_log_probs[rows], members, alpha, args
         )
         optimizers["critic"].zero_grad(set_to_none=True)
         qf_loss.backward()
@@ -447,24 +422,19 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
         with torch.no_grad():
             torch._foreach_lerp_(target_params, critic_params, args.tau)
     # the actor's loss moves the actor only: no critic weight gradients are computed
-    critic.requires_grad_(False)
-    policy_loss, entropy = actor_loss(actor, critic, minibatch.observations, alpha)
-    critic.requires_grad_(True)
+    agent.critic.requires_grad_(False)
+    policy_loss, entropy = actor_loss(agent.actor, agent.critic, minibatch.observations, alpha)
+    agent.critic.requires_grad_(True)
     optimizers["actor"].zero_grad(set_to_none=True)
     policy_loss.backward()
     optimizers["actor"].step()
-    alpha_loss = log_alpha.exp() * (entropy.detach() - args.target_entropy)
+    alpha_loss = agent.log_alpha.exp() * (entropy.detach() - args.target_entropy)
     optimizers["alpha"].zero_grad(set_to_none=True)
     alpha_loss.backward()
     optimizers["alpha"].step()
-    return {
-        "qf_loss": qf_loss.detach(),
-        "q_values": q_values.detach(),
-        "actor_loss": policy_loss.detach(),
-        "alpha_loss": alpha_loss.detach(),
-        "entropy": entropy.detach(),
-        "alpha": alpha,
-    }
+    losses = dict(qf_loss=qf_loss, q_values=q_values, actor_loss=policy_loss, entropy=entropy)
+    losses.update(alpha_loss=alpha_loss, alpha=alpha)
+    return {name: value.detach() for name, value in losses.items()}
 
 
 def compile_loss_fns(setting, update_calls):
@@ -904,17 +874,10 @@ class ReplayBuffer:
         self.size += count
 
     def sample(self, count):
-        index = torch.randint(
-            0, min(self.size, self.capacity), (count,), device=self.storage["rewards"].device
-        )
-        return Batch(
-            *(
-                self.storage[key][index].squeeze(-1)
-                if key in ("rewards", "masks")
-                else self.storage[key][index]
-                for key in Batch._fields
-            )
-        )
+        device = self.storage["rewards"].device
+        index = torch.randint(min(self.size, self.capacity), (count,), device=device)
+        batch = Batch(**{key: values[index] for key, values in self.storage.items()})
+        return batch._replace(rewards=batch.rewards[:, 0], masks=batch.masks[:, 0])
 
     def state_dict(self):
         filled = min(self.size, self.capacity)

@@ -227,16 +227,14 @@ def test_every_minibatch_has_the_offline_share(offline_ratio):
 
 
 class Settings:
-    batch_size, utd_ratio, num_qs, num_min_qs, gamma, tau, backup_entropy, target_entropy = (
-        8,
-        3,
-        4,
-        1,
-        0.99,
-        0.005,
-        False,
-        -1.5,
-    )
+    batch_size = 8
+    utd_ratio = 3
+    num_qs = 4
+    num_min_qs = 1
+    gamma = 0.99
+    tau = 0.005
+    backup_entropy = False
+    target_entropy = -1.5
     policy_lr = q_lr = alpha_lr = 3e-4
 
 
@@ -287,52 +285,46 @@ def test_utd_schedule_steps_critic_utd_times_and_actor_once():
 
 def test_target_uses_only_the_chosen_target_critics():
     torch.manual_seed(0)
-    critic, target = (
-        explore.VectorizedQNetwork(5, 3, 16, 4),
-        explore.VectorizedQNetwork(5, 3, 16, 4),
-    )
+    agent = explore.RLPDAgent(5, 3, 16, 4, 0.1)
+    # a target that differs from the critic, as it does after training
+    agent.critic_target.load_state_dict(explore.VectorizedQNetwork(5, 3, 16, 4).state_dict())
+    critic, target = agent.critic, agent.critic_target
     batch, next_actions = fake_batch(8, reward=-1.0), torch.rand(8, 3) * 2 - 1
     all_next_q = target(batch.next_observations, next_actions).detach()
     for members in ([2], [0, 3]):
         _, _ = explore.critic_loss_fn(
-            critic,
-            target,
+            agent,
             batch,
             next_actions,
             torch.zeros(8),
             torch.tensor(members),
             torch.tensor(0.1),
-            0.99,
-            False,
+            Settings,
         )
         subset = target(batch.next_observations, next_actions, torch.tensor(members)).detach()
         np.testing.assert_allclose(subset, all_next_q[members], rtol=1e-5, atol=1e-6)
         q = critic(batch.observations, batch.actions).detach()
         expected = ((q - (-1.0 + 0.99 * all_next_q[members].min(0).values)) ** 2).mean()
         loss, _ = explore.critic_loss_fn(
-            critic,
-            target,
+            agent,
             batch,
             next_actions,
             torch.zeros(8),
             torch.tensor(members),
             torch.tensor(0.1),
-            0.99,
-            False,
+            Settings,
         )
         assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
     # masks stop the bootstrap
     terminal = batch._replace(masks=torch.zeros(8))
     loss, _ = explore.critic_loss_fn(
-        critic,
-        target,
+        agent,
         terminal,
         next_actions,
         torch.zeros(8),
         torch.tensor([1]),
         torch.tensor(0.1),
-        0.99,
-        False,
+        Settings,
     )
     assert loss.item() == pytest.approx(
         ((critic(batch.observations, batch.actions).detach() + 1.0) ** 2).mean().item(), rel=1e-5
@@ -343,13 +335,9 @@ def test_target_critic_choice_is_random_per_minibatch():
     torch.manual_seed(0)
     chosen = []
 
-    def recording_critic_loss(
-        critic, critic_target, batch, next_actions, next_log_probs, members, *rest
-    ):
+    def recording_critic_loss(agent, batch, next_actions, next_log_probs, members, *rest):
         chosen.append(tuple(members.tolist()))
-        return explore.critic_loss_fn(
-            critic, critic_target, batch, next_actions, next_log_probs, members, *rest
-        )
+        return explore.critic_loss_fn(agent, batch, next_actions, next_log_probs, members, *rest)
 
     settings = type("S", (Settings,), {"num_qs": 10, "num_min_qs": 2, "utd_ratio": 8})
     agent = explore.RLPDAgent(5, 3, 16, 10, 0.05)
