@@ -24,18 +24,15 @@ from tasks import episode_seed, episode_success, fail
 # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
 CHECKPOINT_FORMAT = 3
 # flags a resumed run may change: they do not alter what the run computes
-RESUME_MAY_DIFFER = {
-    "resume",
-    "total_timesteps",
-    "checkpoint_frequency",
-    "track",
-    "wandb_project_name",
-    "wandb_entity",
-    "capture_video",
-    "save_model",
-    "compile",
-    "matmul_precision",
-    "cuda",
+RESUME_MAY_DIFFER = set(
+    "resume total_timesteps checkpoint_frequency track wandb_project_name wandb_entity capture_video"
+    " save_model compile matmul_precision cuda".split()
+)
+# the ranges of the flags every script has (see check_flags)
+COMMON_FLAG_RANGES = {
+    "[0, 4294967295]": "seed",
+    "[1, inf)": "eval_frequency eval_episodes",
+    "[0, inf)": "checkpoint_frequency",
 }
 # recorded in every run
 LIBRARIES = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
@@ -44,16 +41,16 @@ newest_checkpoint = {}
 
 
 def check_flags(args, ranges):
-    """Refuse a numeric flag outside the interval of values that mean something (NaN and inf included)."""
-    for field, interval in ranges.items():
-        value = getattr(args, field)
-        if value is None:
-            continue
+    """Refuse a numeric flag outside the interval of values that mean something (NaN and inf included).
+    `ranges` maps an interval to the names of the flags it bounds; None always means "the default"."""
+    for interval, fields in (COMMON_FLAG_RANGES | ranges).items():
         low, high = (float(bound) for bound in interval[1:-1].split(","))
-        above = low <= value if interval[0] == "[" else low < value
-        below = value <= high if interval[-1] == "]" else value < high
-        if not (above and below):
-            fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
+        for field in fields.split():
+            value = getattr(args, field)
+            above = value is None or (low <= value if interval[0] == "[" else low < value)
+            below = value is None or (value <= high if interval[-1] == "]" else value < high)
+            if not (above and below):
+                fail(f"--{field.replace('_', '-')} {value} is outside {interval}")
     if args.num_min_qs is not None and args.num_min_qs > args.num_qs:
         fail(f"--num-min-qs {args.num_min_qs} exceeds --num-qs {args.num_qs}")
     # a minibatch's split must give each source it names a row
@@ -110,7 +107,10 @@ def save_checkpoint(path, state):
 
 
 def load_checkpoint(path, script, args):
-    """A checkpoint of this script with this run's settings; anything else is refused, naming every field that differs."""
+    """The checkpoint at `path` (None: no resume) if this script wrote it with this run's settings; anything
+    else is refused, naming every field that differs."""
+    if path is None:
+        return None
     if not os.path.isfile(path):
         fail(f"--resume {path} does not exist")
     try:
@@ -272,14 +272,10 @@ def load_skills(path, skills, kind, expected):
         )
     if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
         run = isinstance(saved, dict) and "run_name" in saved
-        fail(
-            f"{path} is not a skills.pt: "
-            + (
-                "it is a run's checkpoint.pt, which goes to --resume"
-                if run
-                else "it holds no skills"
-            )
+        holds = (
+            "it is a run's checkpoint.pt, which goes to --resume" if run else "it holds no skills"
         )
+        fail(f"{path} is not a skills.pt: {holds}")
     if saved.get("kind") != kind:
         fail(
             f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {kind} ones"
@@ -296,10 +292,16 @@ def load_skills(path, skills, kind, expected):
     skills.load_state_dict(saved["skills"])
 
 
+def next_multiple(step, every):
+    """The first multiple of `every` after `step` (never, if `every` is 0): when the next evaluation or
+    checkpoint is due, as skills move the step on by several env steps at a time."""
+    return (step // every + 1) * every if every else float("inf")
+
+
 @torch.no_grad()
 def evaluate(task, env, policy, num_episodes, seed):
-    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return returns, lengths, successes.
-    Episode i is reset with episode_seed(seed, i): every evaluation round passes its own `seed`."""
+    """Run `num_episodes` episodes with `policy(obs, step_in_episode) -> action`; return the returns,
+    lengths and successes. Episode i is reset with episode_seed(seed, i): each round passes its own seed."""
     returns, lengths, successes = [], [], []
     for episode in range(num_episodes):
         obs, _ = env.reset(seed=episode_seed(seed, episode))

@@ -159,20 +159,20 @@ class Args:
     """env step from which the reward model trains (default: 10000 mazes, 5000 kitchen)"""
 
 
-# the values each numeric flag may take (None always means "the default"); checked before anything is created
+# the values each numeric flag may take, checked before anything is created (experiment.py adds the
+# flags every script has)
 FLAG_RANGES = {
-    "seed": "[0, 4294967295]", "eval_frequency": "[1, inf)", "eval_episodes": "[1, inf)",
-    "checkpoint_frequency": "[0, inf)", "total_timesteps": "[0, inf)", "learning_starts": "[0, inf)",
-    "buffer_size": "[1, inf)", "batch_size": "[1, inf)", "utd_ratio": "[1, inf)", "updates_per_step": "[1, inf)",
-    "gamma": "(0, 1)", "tau": "(0, 1]", "policy_lr": "(0, inf)", "q_lr": "(0, inf)", "alpha_lr": "(0, inf)",
-    "hidden_dim": "[1, inf)", "num_qs": "[1, inf)", "num_min_qs": "[1, inf)", "init_temperature": "(0, inf)",
-    "target_entropy": "(-inf, inf)", "rnd_coef": "[0, inf)", "rnd_learning_starts": "[0, inf)",
-    "offline_ratio": "[0, 1]", "rm_learning_starts": "[0, inf)",
-    "offline_steps": "[1, inf)", "skill_dim": "[1, inf)", "skill_horizon": "[1, inf)", "hilp_hidden_dim": "[1, inf)",
-    "hilp_lr": "(0, inf)", "hilp_batch_size": "[1, inf)", "hilp_gamma": "(0, 1)", "hilp_tau": "(0, 1]",
-    "value_expectile": "(0, 1)", "skill_expectile": "(0, 1)", "awr_temperature": "[0, inf)", "p_trajgoal": "[0, 1]",
-    "hilp_log_frequency": "[1, inf)",
-}  # fmt: skip
+    "[1, inf)": "buffer_size batch_size utd_ratio updates_per_step hidden_dim num_qs num_min_qs"
+    " offline_steps skill_dim skill_horizon hilp_hidden_dim hilp_batch_size"
+    " hilp_log_frequency",
+    "[0, inf)": "total_timesteps learning_starts rnd_coef rnd_learning_starts"
+    " rm_learning_starts awr_temperature",
+    "(0, inf)": "policy_lr q_lr alpha_lr init_temperature hilp_lr",
+    "(0, 1)": "gamma hilp_gamma value_expectile skill_expectile",
+    "(0, 1]": "tau hilp_tau",
+    "[0, 1]": "offline_ratio p_trajgoal",
+    "(-inf, inf)": "target_entropy",
+}
 
 
 # ALGO LOGIC: networks
@@ -462,17 +462,18 @@ def set_matmul_precision(setting, device):
 
 
 # [shared:offline-labels] begin
-def label_offline_batch(offline, relabel_type, min_reward, reward_model, rnd, use_rnd):
-    """The optimistic labels of unlabeled data: reward = (dataset minimum | RM prediction | dataset reward) + RND bonus,
-    mask = the RM's terminal probability (the dataset mask for `gt`); the RM labels before it trains, as the reference."""
-    if relabel_type == "gt":
+def label_offline_batch(offline, args, min_reward, reward_model, rnd):
+    """The optimistic labels of unlabeled data (--offline-relabel-type): reward = dataset minimum, RM
+    prediction or dataset reward (`gt`), + the RND bonus (--rnd-offline); mask = the RM's terminal
+    probability (the dataset's for `gt`). The RM labels before it trains, as in the reference."""
+    if args.offline_relabel_type == "gt":
         rewards, masks = offline.rewards, offline.masks
-    elif relabel_type == "min":
+    elif args.offline_relabel_type == "min":
         rewards = torch.full_like(offline.rewards, min_reward)
         masks = reward_model.mask(offline.observations, offline.actions)
     else:
         rewards, masks = reward_model.predict(offline.observations, offline.actions)
-    if use_rnd:
+    if args.rnd_offline:
         rewards = rewards + rnd.bonus(offline.observations, offline.actions)
     return offline._replace(rewards=rewards, masks=masks)
 
@@ -919,16 +920,10 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -args.skill_dim / 2
-    checkpoint = (
-        experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
-        if args.resume
-        else None
-    )
-    run_name = (
-        checkpoint["run_name"]
-        if checkpoint
-        else f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    )
+    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    if checkpoint:  # a resumed run goes on in its own folder
+        run_name = checkpoint["run_name"]
 
     # ALGO LOGIC: offline phase, the HILP skills
     hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
@@ -958,11 +953,9 @@ if __name__ == "__main__":
     # what was logged at the checkpoint's step came before it
     purge_step = start_step + 1 if start_step else None
     # TRY NOT TO MODIFY: the run folder, its writer (and wandb), the evaluation env
+    videos = f"videos/{run_name}" if args.capture_video else None  # each round's first episode
     eval_env = tasks.make_env(
-        task,
-        eval_env=True,
-        video_folder=f"videos/{run_name}" if args.capture_video else None,
-        episodes_per_video=args.eval_episodes,
+        task, eval_env=True, video_folder=videos, video_every=args.eval_episodes
     )
     writer = experiment.open_run(args, run_name, args.resume is not None, purge_step, device)
 
@@ -1000,9 +993,7 @@ if __name__ == "__main__":
         (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
     )
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
-    offline_per_minibatch = (
-        round(args.batch_size * args.offline_ratio) if offline_buffer is not None else 0
-    )
+    offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
     # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
     train_reward_model = (
@@ -1010,11 +1001,7 @@ if __name__ == "__main__":
         and args.offline_relabel_type != "gt"
         and online_per_minibatch > 0
     )
-    free_cells = (
-        [(i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1]
-        if task.maze_map
-        else []
-    )
+    free_cells = tasks.free_cells(task)
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
@@ -1032,10 +1019,8 @@ if __name__ == "__main__":
         torch.set_rng_state(checkpoint["torch_rng"])
         experiment.set_numpy_rng_state(checkpoint["numpy_rng"])
         episode_index, first_goal_step = checkpoint["episode_index"], checkpoint["first_goal_step"]
-        last_eval_success, visited_cells = (
-            checkpoint["last_eval_success"],
-            set(checkpoint["visited_cells"]),
-        )
+        last_eval_success = checkpoint["last_eval_success"]
+        visited_cells = set(checkpoint["visited_cells"])
         print(f"resumed {args.resume} at env step {start_step}")
 
     def checkpoint_state(step):
@@ -1059,42 +1044,31 @@ if __name__ == "__main__":
             "visited_cells": sorted(visited_cells),
         }
 
-    eval_generator, eval_skill = torch.Generator(device=device), None
+    eval_generator = torch.Generator(device=device)
 
-    # deterministic high level every H steps, sampled skill actor (as the reference)
+    # the evaluation policy: the deterministic high level picks a skill every H steps (kept in
+    # policy.skill), the skill actor samples the actions (as the reference)
     def policy(obs, step_in_episode):
-        global eval_skill  # the skill chosen at the last multiple of H
         obs = torch.as_tensor(obs, device=device)[None]
         if step_in_episode % horizon == 0:
-            eval_skill = unit_skill(
-                torch.atanh(agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound))
-            )
-        return hilp.act(obs, eval_skill, eval_generator)[0].cpu().numpy()
+            skill = agent.actor.deterministic(obs).clamp(-tanh_bound, tanh_bound)
+            policy.skill = unit_skill(torch.atanh(skill))
+        return hilp.act(obs, policy.skill, eval_generator)[0].cpu().numpy()
 
     # ALGO LOGIC: online phase (the x-axis is the env step, as for every script)
-    needs_reset, global_step, progress = (
-        True,
-        start_step,
-        experiment.Progress(writer, args, run_name, start_step),
-    )
+    needs_reset, global_step = True, start_step
+    progress = experiment.Progress(writer, args, run_name, start_step)
     # the checkpoint's step had its evaluation check already (skill steps jump past multiples of eval_frequency)
-    next_eval = (start_step // args.eval_frequency + 1) * args.eval_frequency if checkpoint else 0
-    next_checkpoint = (
-        (start_step // args.checkpoint_frequency + 1) * args.checkpoint_frequency
-        if args.checkpoint_frequency
-        else None
-    )
+    next_eval = experiment.next_multiple(start_step, args.eval_frequency) if checkpoint else 0
+    next_checkpoint = experiment.next_multiple(start_step, args.checkpoint_frequency)
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
             # the decoder's evaluation samples
             eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))
             # [shared:evaluation] begin
+            round_seed = tasks.episode_seed(args.seed, 1, global_step)
             returns, lengths, successes = experiment.evaluate(
-                task,
-                eval_env,
-                policy,
-                args.eval_episodes,
-                tasks.episode_seed(args.seed, 1, global_step),
+                task, eval_env, policy, args.eval_episodes, round_seed
             )
             last_eval_success = successes.mean()
             writer.add_scalar("eval/episodic_return", returns.mean(), global_step)
@@ -1104,18 +1078,16 @@ if __name__ == "__main__":
                 writer.add_scalar(
                     "charts/coverage", len(visited_cells) / len(free_cells), global_step
                 )
-            while next_eval <= global_step:
-                next_eval += args.eval_frequency
+            next_eval = experiment.next_multiple(global_step, args.eval_frequency)
             # [shared:evaluation] end
         if global_step >= args.total_timesteps:
             break
         # [shared:episode-start] begin
         if needs_reset:
             # at an episode start, so resuming is exact
-            if next_checkpoint is not None and global_step >= next_checkpoint:
-                experiment.save_checkpoint(
-                    f"runs/{run_name}/checkpoint.pt", checkpoint_state(global_step)
-                )
+            if global_step >= next_checkpoint:
+                path = f"runs/{run_name}/checkpoint.pt"
+                experiment.save_checkpoint(path, checkpoint_state(global_step))
                 next_checkpoint += args.checkpoint_frequency
             # every training episode has its own seed: a resumed run replays the same episodes
             obs, _ = env.reset(seed=tasks.episode_seed(args.seed, 0, episode_index))
@@ -1161,19 +1133,13 @@ if __name__ == "__main__":
                 offline = None
                 # SUPE: the prior data used a second time, labelled optimistically
                 if offline_buffer is not None:
+                    offline = offline_buffer.sample(args.utd_ratio * offline_per_minibatch)
                     offline = label_offline_batch(
-                        offline_buffer.sample(args.utd_ratio * offline_per_minibatch),
-                        args.offline_relabel_type,
-                        dataset_min_reward,
-                        reward_model,
-                        rnd,
-                        args.rnd_offline,
+                        offline, args, dataset_min_reward, reward_model, rnd
                     )
-                online_rewards = (
-                    online.rewards + rnd.bonus(online.observations, online.actions)
-                    if args.rnd_online
-                    else online.rewards
-                )
+                online_rewards = online.rewards
+                if args.rnd_online:  # the novelty bonus on online data too
+                    online_rewards = online_rewards + rnd.bonus(online.observations, online.actions)
                 batch = interleave(offline, online._replace(rewards=online_rewards), args.utd_ratio)
                 losses = rlpd_update(agent, optimizers, batch, args, (critic_loss, actor_loss))
         if step_before >= args.rm_learning_starts and online is not None and train_reward_model:

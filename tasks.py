@@ -226,7 +226,7 @@ class D4RLAntMaze(MujocoEnv):
         return np.concatenate([self.data.qpos, self.data.qvel])
 
 
-def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
+def make_env(task, eval_env=False, video_folder=None, video_every=1):
     """Single env with the flat observation, episode statistics and actions clipped to [-1, 1]."""
     render_mode = "rgb_array" if video_folder else None
     if task.domain == "kitchen":
@@ -259,7 +259,7 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
         env = gym.wrappers.RecordVideo(
             env,
             video_folder,
-            lambda episode: episode % episodes_per_video == 0,
+            lambda episode: episode % video_every == 0,
             disable_logger=True,
         )
     flat_dim = flatten_observation(task.domain, env.observation_space.sample()).shape[-1]
@@ -289,6 +289,12 @@ def skill_maze(task):
         return task.name
     layout = str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map))
     return layout if task.ant in (None, "gymnasium") else f"{layout} on the {task.ant} ant"
+
+
+def free_cells(task):
+    """The maze's free cells (row, column), the denominator of the coverage; none outside the mazes."""
+    layout = task.maze_map or ()
+    return [(i, j) for i, row in enumerate(layout) for j, cell in enumerate(row) if cell != 1]
 
 
 def episode_seed(*keys):

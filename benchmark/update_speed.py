@@ -17,6 +17,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 import torch.nn as nn
@@ -165,7 +166,8 @@ if __name__ == "__main__":
             explore.Batch(*(x[:half] for x in batch)),
             explore.Batch(*(x[half:] for x in batch)),
         )
-        explore.label_offline_batch(offline, "min", -1.0, reward_model, rnd, True)
+        labels = SimpleNamespace(offline_relabel_type="min", rnd_offline=True)
+        explore.label_offline_batch(offline, labels, -1.0, reward_model, rnd)
         rnd.bonus(online.observations, online.actions)
         explore.update_reward_model(reward_model, rm_optimizer, online, args.utd_ratio)
 

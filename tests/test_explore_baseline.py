@@ -4,6 +4,7 @@ silently wrong (batch composition, UTD schedule, target critics, relabelling, lo
 import copy
 import math
 import shutil
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -437,14 +438,20 @@ def test_offline_labels():
     predicted_reward, predicted_mask = reward_model.predict(offline.observations, offline.actions)
     bonus = rnd.bonus(offline.observations, offline.actions)
     assert (bonus > 0).all()
-    minimum = explore.label_offline_batch(offline, "min", -1.0, reward_model, rnd, use_rnd=True)
+
+    def settings(relabel_type, rnd_offline):
+        return SimpleNamespace(offline_relabel_type=relabel_type, rnd_offline=rnd_offline)
+
+    minimum = explore.label_offline_batch(offline, settings("min", True), -1.0, reward_model, rnd)
     torch.testing.assert_close(minimum.rewards, -1.0 + bonus)
     torch.testing.assert_close(minimum.masks, predicted_mask)  # from the RM, never from the data
     assert ((predicted_mask > 0) & (predicted_mask < 1)).all()
-    predicted = explore.label_offline_batch(offline, "pred", -1.0, reward_model, rnd, use_rnd=False)
+    predicted = explore.label_offline_batch(
+        offline, settings("pred", False), -1.0, reward_model, rnd
+    )
     torch.testing.assert_close(predicted.rewards, predicted_reward)
     ground_truth = explore.label_offline_batch(
-        offline, "gt", -1.0, reward_model, rnd, use_rnd=False
+        offline, settings("gt", False), -1.0, reward_model, rnd
     )
     assert (ground_truth.rewards == 7.0).all() and (ground_truth.masks == 0.5).all()
     torch.testing.assert_close(minimum.observations, offline.observations)
