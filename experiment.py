@@ -43,7 +43,7 @@ newest_checkpoint = {}
 def check_flags(args, ranges):
     """Refuse a numeric flag outside the interval of values that mean something (NaN and inf included).
     `ranges` maps an interval to the names of the flags it bounds; None always means "the default"."""
-    for interval, fields in (COMMON_FLAG_RANGES | ranges).items():
+    for interval, fields in [*COMMON_FLAG_RANGES.items(), *ranges.items()]:
         low, high = (float(bound) for bound in interval[1:-1].split(","))
         for field in fields.split():
             value = getattr(args, field)
@@ -315,6 +315,41 @@ def evaluate(task, env, policy, num_episodes, seed):
         lengths.append(length)
         successes.append(float(success))
     return np.array(returns), np.array(lengths), np.array(successes)
+
+
+class OfflineProgress:
+    """The offline phase's report: every `log_frequency` steps the losses and the step time go to
+    runs/<run>/pretraining and to a console line (a loss that is not finite stops the run), and
+    `save_checkpoint` writes a checkpoint that resumes pretraining."""
+
+    def __init__(self, args, run_name, script, first_step, log_frequency):
+        purge_step = first_step if first_step > 1 else None
+        self.writer = SummaryWriter(f"runs/{run_name}/pretraining", purge_step=purge_step)
+        self.run = dict(script=script, args=vars(args), run_name=run_name)
+        self.args, self.log_frequency, self.last_time = args, log_frequency, time.time()
+
+    def log(self, step, losses):
+        total = self.args.offline_steps
+        if step % self.log_frequency and step != total:
+            return
+        step_time = (time.time() - self.last_time) / (
+            step % self.log_frequency or self.log_frequency
+        )
+        line = f"offline step {step}/{total}"
+        for name, loss in losses.items():
+            if not np.isfinite(loss.item()):
+                fail(f"offline/{name} is {loss.item()} at offline step {step}")
+            self.writer.add_scalar(f"offline/{name}", loss.item(), step)
+            line += f"  {name} {loss.item():.3f}"
+        self.writer.add_scalar("offline/step_time", step_time, step)
+        eta = (total - step) * step_time / 3600
+        print(f"{line}  {step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h", flush=True)
+        self.last_time = time.time()
+
+    def save_checkpoint(self, step, state):
+        path = f"runs/{self.run['run_name']}/checkpoint.pt"
+        phase = dict(phase="offline", global_step=0, offline_step=step)
+        save_checkpoint(path, self.run | phase | state)
 
 
 class Progress:

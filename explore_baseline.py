@@ -32,7 +32,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible either way)"""
+    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible anyway)"""
     cuda: bool = True
     """use CUDA when available (falls back to CPU)"""
     track: bool = False
@@ -42,33 +42,33 @@ class Args:
     wandb_entity: Optional[str] = None
     """the entity (team) of wandb's project"""
     capture_video: bool = False
-    """save videos of the first evaluation episode of each round to `videos/{run_name}` (needs moviepy)"""
+    """film the first evaluation episode of each round into `videos/{run_name}` (needs moviepy)"""
     save_model: bool = False
     """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
     env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
-    """the task name (D4RL-style, e.g. antmaze-large-diverse-v2, antmaze-large-diverse-v2-3, kitchen-mixed-v0)"""
+    """the task (D4RL-style: antmaze-large-diverse-v2, a goal variant ...-v2-3, kitchen-mixed-v0)"""
     dataset_id: Optional[str] = None
-    """a Minari dataset id to use instead of the task's default (e.g. one made by tools/, in a local namespace)"""
+    """a Minari dataset id instead of the task's default (e.g. one that tools/ made)"""
     dataset_path: Optional[str] = None
-    """load the offline data from this local Minari dataset directory, or from an .hdf5/.npz file with the D4RL keys"""
+    """the offline data from a local Minari dataset folder, a D4RL .hdf5 or an OGBench .npz"""
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
+    """episodes per evaluation (deterministic high level; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
-    steps in the skill scripts; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start),
+    and every N pretraining steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
-    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
-    one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 %
+    less time per update on one thread); auto: when the run makes at least 10,000 update calls"""
     matmul_precision: Literal["tf32", "float32", "bf16"] = "tf32"
-    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA Ampere+ GPUs, float32
-    on CPU, as JAX (so the official code) computes by default; float32 = float32 everywhere; bf16 = bfloat16 products
-    summed in float32 on CPUs with bf16 support (fastest with AMX: README, Speed; elsewhere float32), TF32 on GPUs"""
+    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA
+    Ampere+ GPUs and float32 on CPU, as JAX (the official code) computes; float32 everywhere;
+    bf16 = bfloat16 products summed in float32 on CPUs with bf16 (else float32), TF32 on GPUs"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
-    """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
+    """antmaze: gymnasium-robotics' ant (Minari's) or D4RL's (the paper's); default: the data's"""
     # [shared:args-common] end
 
     # Algorithm specific arguments
@@ -181,7 +181,7 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) run together.
 
     `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
 
@@ -214,7 +214,7 @@ class EnsembleMLP(nn.Module):
 
 
 class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+    """The RLPD critics: num_qs LayerNorm MLPs on [obs, action]; Q of shape [members, batch]."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
         super().__init__()
@@ -244,7 +244,7 @@ class Actor(nn.Module):
         mean, log_std = self(obs)
         noise = torch.randn(mean.shape, device=mean.device, generator=generator)
         pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        # the log-prob from the pre-tanh sample (never atanh of a saturated action), stably
         gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
         squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
         return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
@@ -258,7 +258,7 @@ class Actor(nn.Module):
 
 # [shared:rnd] begin
 class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+    """Random network distillation on [obs, action]: bonus = coef * mean (f(x) - g(x))^2."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, coef):
         super().__init__()
@@ -280,7 +280,7 @@ class RND(nn.Module):
 
 # [shared:reward-model] begin
 class RewardModel(nn.Module):
-    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+    """Reward regressor and terminal-mask classifier on [obs, action], as a 2-member ensemble."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
@@ -292,18 +292,18 @@ class RewardModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, obs, actions):
-        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        """The predicted reward and the soft mask sigmoid(logit) that labels offline transitions."""
         reward, mask_logit = self(obs, actions)
         return reward, torch.sigmoid(mask_logit)
 
     @torch.no_grad()
     def mask(self, obs, actions):
-        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member (a view) runs."""
+        """The soft mask alone, for the `min` label: only the mask member runs."""
         return torch.sigmoid(self.net(torch.cat([obs, actions], -1), slice(1, 2))[0, :, 0])
 
 
 def update_reward_model(reward_model, optimizer, online, num_slices):
-    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    """An Adam step on each of `num_slices` slices of the newest online batch (no RND bonus)."""
     for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
         reward, mask_logit = reward_model(obs, actions)
         reward_loss = F.mse_loss(reward, rewards)
@@ -320,7 +320,7 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
 
 # [shared:rlpd-agent] begin
 class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+    """The actor, the critics, their target and the log-temperature (`rlpd_update` trains them)."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
         super().__init__()
@@ -342,7 +342,7 @@ class RLPDAgent(nn.Module):
 
 def critic_loss_fn(agent, batch, next_actions, next_log_probs, members, alpha, args):
     with torch.no_grad():
-        # REDQ-style target: the min over a random subset of the target critics (one when num_min_qs=1)
+        # REDQ-style target: the min over a random subset of the target critics
         next_q = agent.critic_target(batch.next_observations, next_actions, members).min(0).values
         if args.backup_entropy:
             next_q = next_q - alpha * next_log_probs
@@ -396,19 +396,17 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
 
 
 def compile_loss_fns(setting, update_calls):
-    """The two loss functions, torch.compiled (`--compile`: yes, no, or auto when the run is long enough to repay the
-    compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
+    """The two loss functions, torch.compiled (--compile: yes, no, or auto when the run is long
+    enough to repay it): Inductor fuses LayerNorm, ReLU and loss arithmetic around the GEMMs."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print(
-        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
-    )
+    print("the losses compile at the first update (a minute the first time; --compile no: eager)")
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
 def set_matmul_precision(setting, device):
-    """`--matmul-precision` for torch: TF32 on an NVIDIA GPU (cuBLAS, and cuDNN for the GRUs) unless float32 is asked
-    for; on a CPU float32 unless bf16 is (torch's own `high` would hand TF32 to oneDNN on CPUs with AMX-FP16)."""
+    """--matmul-precision for torch: TF32 on an NVIDIA GPU (cuBLAS, cuDNN for the GRUs) unless
+    float32 is asked for; on a CPU float32 unless bf16 is (`high` gives oneDNN TF32 on AMX-FP16)."""
     if device.type == "cuda":
         torch.set_float32_matmul_precision("highest" if setting == "float32" else "high")
         torch.backends.cudnn.allow_tf32 = setting != "float32"
@@ -437,7 +435,7 @@ def label_offline_batch(offline, args, min_reward, reward_model, rnd):
 
 
 def interleave(offline, online, num_minibatches):
-    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    """Each minibatch gets its share of offline rows: [U*b_off], [U*b_on] -> [U*(b_off+b_on)]."""
     if offline is None:
         return online
     return Batch(
@@ -601,14 +599,15 @@ if __name__ == "__main__":
     free_cells = tasks.free_cells(task)
     visited_cells = set()
 
+    # what the online phase trains, in every checkpoint and in --save-model's file
+    modules = dict(agent=agent, rnd=rnd, reward_model=reward_model)
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
     # the newest online minibatch (the reward model trains on it) and the newest losses
     online, losses = None, {}
     if checkpoint:
-        agent.load_state_dict(checkpoint["agent"])
-        rnd.load_state_dict(checkpoint["rnd"])
-        reward_model.load_state_dict(checkpoint["reward_model"])
+        for name, module in modules.items():
+            module.load_state_dict(checkpoint[name])
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(checkpoint["optimizers"][name])
         online_buffer.load_state_dict(checkpoint["online_buffer"])
@@ -627,9 +626,7 @@ if __name__ == "__main__":
             "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
-            "agent": agent.state_dict(),
-            "rnd": rnd.state_dict(),
-            "reward_model": reward_model.state_dict(),
+            **{name: module.state_dict() for name, module in modules.items()},
             "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
             "online_buffer": online_buffer.state_dict(),
             "torch_rng": torch.get_rng_state(),
@@ -741,15 +738,8 @@ if __name__ == "__main__":
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
-        torch.save(
-            {
-                "args": vars(args),
-                "agent": agent.state_dict(),
-                "rnd": rnd.state_dict(),
-                "reward_model": reward_model.state_dict(),
-            },
-            model_path,
-        )
+        weights = {name: module.state_dict() for name, module in modules.items()}
+        torch.save({"args": vars(args), **weights}, model_path)
         print(f"model saved to {model_path}")
     progress.done(global_step, last_eval_success, first_goal_step)
     env.close()

@@ -22,7 +22,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
 
 import experiment
@@ -37,7 +36,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible either way)"""
+    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible anyway)"""
     cuda: bool = True
     """use CUDA when available (falls back to CPU)"""
     track: bool = False
@@ -47,33 +46,33 @@ class Args:
     wandb_entity: Optional[str] = None
     """the entity (team) of wandb's project"""
     capture_video: bool = False
-    """save videos of the first evaluation episode of each round to `videos/{run_name}` (needs moviepy)"""
+    """film the first evaluation episode of each round into `videos/{run_name}` (needs moviepy)"""
     save_model: bool = False
     """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
     env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
-    """the task name (D4RL-style, e.g. antmaze-large-diverse-v2, antmaze-large-diverse-v2-3, kitchen-mixed-v0)"""
+    """the task (D4RL-style: antmaze-large-diverse-v2, a goal variant ...-v2-3, kitchen-mixed-v0)"""
     dataset_id: Optional[str] = None
-    """a Minari dataset id to use instead of the task's default (e.g. one made by tools/, in a local namespace)"""
+    """a Minari dataset id instead of the task's default (e.g. one that tools/ made)"""
     dataset_path: Optional[str] = None
-    """load the offline data from this local Minari dataset directory, or from an .hdf5/.npz file with the D4RL keys"""
+    """the offline data from a local Minari dataset folder, a D4RL .hdf5 or an OGBench .npz"""
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
+    """episodes per evaluation (deterministic high level; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
-    steps in the skill scripts; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start),
+    and every N pretraining steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
-    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
-    one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 %
+    less time per update on one thread); auto: when the run makes at least 10,000 update calls"""
     matmul_precision: Literal["tf32", "float32", "bf16"] = "tf32"
-    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA Ampere+ GPUs, float32
-    on CPU, as JAX (so the official code) computes by default; float32 = float32 everywhere; bf16 = bfloat16 products
-    summed in float32 on CPUs with bf16 support (fastest with AMX: README, Speed; elsewhere float32), TF32 on GPUs"""
+    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA
+    Ampere+ GPUs and float32 on CPU, as JAX (the official code) computes; float32 everywhere;
+    bf16 = bfloat16 products summed in float32 on CPUs with bf16 (else float32), TF32 on GPUs"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
-    """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
+    """antmaze: gymnasium-robotics' ant (Minari's) or D4RL's (the paper's); default: the data's"""
     # [shared:args-common] end
 
     # Algorithm specific arguments: the offline HILP phase
@@ -223,7 +222,7 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) run together.
 
     `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
 
@@ -256,7 +255,7 @@ class EnsembleMLP(nn.Module):
 
 
 class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+    """The RLPD critics: num_qs LayerNorm MLPs on [obs, action]; Q of shape [members, batch]."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
         super().__init__()
@@ -286,7 +285,7 @@ class Actor(nn.Module):
         mean, log_std = self(obs)
         noise = torch.randn(mean.shape, device=mean.device, generator=generator)
         pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        # the log-prob from the pre-tanh sample (never atanh of a saturated action), stably
         gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
         squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
         return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
@@ -300,7 +299,7 @@ class Actor(nn.Module):
 
 # [shared:rnd] begin
 class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+    """Random network distillation on [obs, action]: bonus = coef * mean (f(x) - g(x))^2."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, coef):
         super().__init__()
@@ -322,7 +321,7 @@ class RND(nn.Module):
 
 # [shared:reward-model] begin
 class RewardModel(nn.Module):
-    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+    """Reward regressor and terminal-mask classifier on [obs, action], as a 2-member ensemble."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
@@ -334,18 +333,18 @@ class RewardModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, obs, actions):
-        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        """The predicted reward and the soft mask sigmoid(logit) that labels offline transitions."""
         reward, mask_logit = self(obs, actions)
         return reward, torch.sigmoid(mask_logit)
 
     @torch.no_grad()
     def mask(self, obs, actions):
-        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member (a view) runs."""
+        """The soft mask alone, for the `min` label: only the mask member runs."""
         return torch.sigmoid(self.net(torch.cat([obs, actions], -1), slice(1, 2))[0, :, 0])
 
 
 def update_reward_model(reward_model, optimizer, online, num_slices):
-    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    """An Adam step on each of `num_slices` slices of the newest online batch (no RND bonus)."""
     for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
         reward, mask_logit = reward_model(obs, actions)
         reward_loss = F.mse_loss(reward, rewards)
@@ -362,7 +361,7 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
 
 # [shared:rlpd-agent] begin
 class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+    """The actor, the critics, their target and the log-temperature (`rlpd_update` trains them)."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
         super().__init__()
@@ -384,7 +383,7 @@ class RLPDAgent(nn.Module):
 
 def critic_loss_fn(agent, batch, next_actions, next_log_probs, members, alpha, args):
     with torch.no_grad():
-        # REDQ-style target: the min over a random subset of the target critics (one when num_min_qs=1)
+        # REDQ-style target: the min over a random subset of the target critics
         next_q = agent.critic_target(batch.next_observations, next_actions, members).min(0).values
         if args.backup_entropy:
             next_q = next_q - alpha * next_log_probs
@@ -438,19 +437,17 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
 
 
 def compile_loss_fns(setting, update_calls):
-    """The two loss functions, torch.compiled (`--compile`: yes, no, or auto when the run is long enough to repay the
-    compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
+    """The two loss functions, torch.compiled (--compile: yes, no, or auto when the run is long
+    enough to repay it): Inductor fuses LayerNorm, ReLU and loss arithmetic around the GEMMs."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print(
-        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
-    )
+    print("the losses compile at the first update (a minute the first time; --compile no: eager)")
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
 def set_matmul_precision(setting, device):
-    """`--matmul-precision` for torch: TF32 on an NVIDIA GPU (cuBLAS, and cuDNN for the GRUs) unless float32 is asked
-    for; on a CPU float32 unless bf16 is (torch's own `high` would hand TF32 to oneDNN on CPUs with AMX-FP16)."""
+    """--matmul-precision for torch: TF32 on an NVIDIA GPU (cuBLAS, cuDNN for the GRUs) unless
+    float32 is asked for; on a CPU float32 unless bf16 is (`high` gives oneDNN TF32 on AMX-FP16)."""
     if device.type == "cuda":
         torch.set_float32_matmul_precision("highest" if setting == "float32" else "high")
         torch.backends.cudnn.allow_tf32 = setting != "float32"
@@ -479,7 +476,7 @@ def label_offline_batch(offline, args, min_reward, reward_model, rnd):
 
 
 def interleave(offline, online, num_minibatches):
-    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    """Each minibatch gets its share of offline rows: [U*b_off], [U*b_on] -> [U*(b_off+b_on)]."""
     if offline is None:
         return online
     return Batch(
@@ -501,7 +498,7 @@ def interleave(offline, online, num_minibatches):
 
 # [shared:segments] begin
 def segment_starts(episode_ends, horizon):
-    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    """Start indices t whose segment t..t+H-1 stays in one episode (which may end at t+H-1)."""
     ends = np.asarray(episode_ends, dtype=np.int64)
     crossings = (
         np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
@@ -514,8 +511,8 @@ def segment_starts(episode_ends, horizon):
 
 @torch.no_grad()
 def run_skill(env, act, obs, skill, task, horizon, gamma, device):
-    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
-    sum_k gamma^k r_k of the executed steps."""
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends), and
+    the reward sum_k gamma^k r_k of the executed steps."""
     reward, positions = 0.0, []
     for k in range(horizon):
         positions.append(obs[:2])
@@ -532,7 +529,7 @@ def run_skill(env, act, obs, skill, task, horizon, gamma, device):
 
 # [shared:segment-returns] begin
 def segment_returns(dataset, starts, horizon, gamma):
-    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    """The reward sum_k gamma^k r_t+k up to and with a terminal; mask 0 if the segment holds one."""
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
@@ -710,7 +707,7 @@ def hilp_settings(args, task, obs_dim, action_dim):
 
 def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions, logged to
-    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
+    logged to runs/<run>/pretraining; with --checkpoint-frequency N, a checkpoint every N steps."""
     optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
     first_step = 1
     if resume:
@@ -718,9 +715,6 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
         optimizer.load_state_dict(resume["skills_optimizer"])
         first_step = resume["offline_step"] + 1
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
-    writer = SummaryWriter(
-        f"runs/{run_name}/pretraining", purge_step=first_step if resume else None
-    )
     buffer = ReplayBuffer(
         dataset.observations.shape[1], dataset.actions.shape[1], len(dataset.observations), device
     )
@@ -744,7 +738,8 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     if resume:  # last, so nothing above draws from the restored stream
         torch.set_rng_state(resume["torch_rng"])
     targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
-    step_start = time.time()
+    script, log_frequency = os.path.basename(__file__), args.hilp_log_frequency
+    progress = experiment.OfflineProgress(args, run_name, script, first_step, log_frequency)
     for offline_step in range(first_step, args.offline_steps + 1):
         index = torch.randint(0, buffer.size, (args.hilp_batch_size,))
         goal_index, success = sample_goals(
@@ -768,44 +763,12 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
                     list(target.parameters()), list(online.parameters()), args.hilp_tau
                 )
         optimizer.step()
-        if offline_step % args.hilp_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (
-                offline_step % args.hilp_log_frequency or args.hilp_log_frequency
-            )
-            for name, value in losses.items():
-                if not np.isfinite(value.item()):
-                    experiment.fail(
-                        f"offline/{name} is {value.item()} at offline step {offline_step}"
-                    )
-                writer.add_scalar(f"offline/{name}", value.item(), offline_step)
-            writer.add_scalar("offline/step_time", step_time, offline_step)
-            eta = (args.offline_steps - offline_step) * step_time / 3600
-            print(
-                f"offline step {offline_step}/{args.offline_steps}  value {losses['hilp_value_loss'].item():.3f}  "
-                f"actor {losses['skill_actor_loss'].item():.3f}  {step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
-                flush=True,
-            )
-            step_start = time.time()
+        progress.log(offline_step, losses)
         if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
-            state = {
-                "skills": hilp.state_dict(),
-                "skills_optimizer": optimizer.state_dict(),
-                "fixed_skills": fixed_skills,
-            }
-            state["torch_rng"] = torch.get_rng_state()
-            experiment.save_checkpoint(
-                f"runs/{run_name}/checkpoint.pt",
-                {
-                    "script": os.path.basename(__file__),
-                    "args": vars(args),
-                    "run_name": run_name,
-                    "phase": "offline",
-                    "global_step": 0,
-                    "offline_step": offline_step,
-                    **state,
-                },
-            )
-    writer.close()
+            state = dict(skills=hilp.state_dict(), skills_optimizer=optimizer.state_dict())
+            state.update(fixed_skills=fixed_skills, torch_rng=torch.get_rng_state())
+            progress.save_checkpoint(offline_step, state)
+    progress.writer.close()
 
 
 def unit_skill(raw):
@@ -1005,14 +968,15 @@ if __name__ == "__main__":
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
+    # what the online phase trains, in every checkpoint and in --save-model's file
+    modules = dict(agent=agent, rnd=rnd, reward_model=reward_model)
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
     # the newest online minibatch (the reward model trains on it) and the newest losses
     online, losses = None, {}
     if checkpoint:
-        agent.load_state_dict(checkpoint["agent"])
-        rnd.load_state_dict(checkpoint["rnd"])
-        reward_model.load_state_dict(checkpoint["reward_model"])
+        for name, module in modules.items():
+            module.load_state_dict(checkpoint[name])
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(checkpoint["optimizers"][name])
         online_buffer.load_state_dict(checkpoint["online_buffer"])
@@ -1031,9 +995,7 @@ if __name__ == "__main__":
             "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
-            "agent": agent.state_dict(),
-            "rnd": rnd.state_dict(),
-            "reward_model": reward_model.state_dict(),
+            **{name: module.state_dict() for name, module in modules.items()},
             "hilp": hilp.state_dict(),
             "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
             "online_buffer": online_buffer.state_dict(),
@@ -1163,13 +1125,8 @@ if __name__ == "__main__":
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
-        model = {
-            "agent": agent.state_dict(),
-            "hilp": hilp.state_dict(),
-            "rnd": rnd.state_dict(),
-            "reward_model": reward_model.state_dict(),
-        }
-        torch.save({"args": vars(args), **model}, model_path)
+        weights = {name: module.state_dict() for name, module in modules.items()}
+        torch.save({"args": vars(args), **weights, "hilp": hilp.state_dict()}, model_path)
         print(f"model saved to {model_path}")
     progress.done(global_step, last_eval_success, first_goal_step, args.skill_horizon)
     env.close()

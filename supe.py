@@ -20,7 +20,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 from typing_extensions import Annotated
 
 import experiment
@@ -35,7 +34,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible either way)"""
+    """if True, sets `torch.backends.cudnn.deterministic=True` (CPU runs are reproducible anyway)"""
     cuda: bool = True
     """use CUDA when available (falls back to CPU)"""
     track: bool = False
@@ -45,33 +44,33 @@ class Args:
     wandb_entity: Optional[str] = None
     """the entity (team) of wandb's project"""
     capture_video: bool = False
-    """save videos of the first evaluation episode of each round to `videos/{run_name}` (needs moviepy)"""
+    """film the first evaluation episode of each round into `videos/{run_name}` (needs moviepy)"""
     save_model: bool = False
     """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
     env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
-    """the task name (D4RL-style, e.g. antmaze-large-diverse-v2, antmaze-large-diverse-v2-3, kitchen-mixed-v0)"""
+    """the task (D4RL-style: antmaze-large-diverse-v2, a goal variant ...-v2-3, kitchen-mixed-v0)"""
     dataset_id: Optional[str] = None
-    """a Minari dataset id to use instead of the task's default (e.g. one made by tools/, in a local namespace)"""
+    """a Minari dataset id instead of the task's default (e.g. one that tools/ made)"""
     dataset_path: Optional[str] = None
-    """load the offline data from this local Minari dataset directory, or from an .hdf5/.npz file with the D4RL keys"""
+    """the offline data from a local Minari dataset folder, a D4RL .hdf5 or an OGBench .npz"""
     eval_frequency: int = 10_000
     """evaluate every N environment steps (and at step 0 and at the end)"""
     eval_episodes: int = 10
-    """number of evaluation episodes per evaluation (deterministic policy; the skill scripts sample the low level)"""
+    """episodes per evaluation (deterministic high level; the skill scripts sample the low level)"""
     checkpoint_frequency: int = 10_000
-    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start), and every N pretraining
-    steps in the skill scripts; 0 turns it off"""
+    """save a resumable `runs/{run_name}/checkpoint.pt` every N env steps (at an episode start),
+    and every N pretraining steps in the skill scripts; 0 turns it off"""
     resume: Optional[str] = None
     """resume a run from this checkpoint.pt (pass the same flags as the original run)"""
     compile: Literal["auto", "yes", "no"] = "auto"
-    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 % less time per update on
-    one thread); auto: compile when the run makes at least 10,000 update calls, enough to repay the compilation"""
+    """torch.compile the losses (about 1 min to compile on CPU the first time, then about 20 %
+    less time per update on one thread); auto: when the run makes at least 10,000 update calls"""
     matmul_precision: Literal["tf32", "float32", "bf16"] = "tf32"
-    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA Ampere+ GPUs, float32
-    on CPU, as JAX (so the official code) computes by default; float32 = float32 everywhere; bf16 = bfloat16 products
-    summed in float32 on CPUs with bf16 support (fastest with AMX: README, Speed; elsewhere float32), TF32 on GPUs"""
+    """float32 matrix products (linear layers, the critics' bmm, GPU GRUs): tf32 = TF32 on NVIDIA
+    Ampere+ GPUs and float32 on CPU, as JAX (the official code) computes; float32 everywhere;
+    bf16 = bfloat16 products summed in float32 on CPUs with bf16 (else float32), TF32 on GPUs"""
     ant: Optional[Literal["gymnasium", "d4rl"]] = None
-    """antmaze: gymnasium-robotics' ant (Minari's data) or D4RL's, the paper's (default: the one the data was recorded on)"""
+    """antmaze: gymnasium-robotics' ant (Minari's) or D4RL's (the paper's); default: the data's"""
     # [shared:args-common] end
 
     # Algorithm specific arguments: the offline skill phase
@@ -211,7 +210,7 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) evaluated together.
+    """E independent MLPs (Dense -> [LayerNorm] -> ReLU per hidden layer, then Dense) run together.
 
     `members` selects a subset (e.g. the random target critics), so unused members cost nothing."""
 
@@ -244,7 +243,7 @@ class EnsembleMLP(nn.Module):
 
 
 class VectorizedQNetwork(nn.Module):
-    """The RLPD critic ensemble: num_qs LayerNorm MLPs on [obs, action], returns Q of shape [members, batch]."""
+    """The RLPD critics: num_qs LayerNorm MLPs on [obs, action]; Q of shape [members, batch]."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs):
         super().__init__()
@@ -274,7 +273,7 @@ class Actor(nn.Module):
         mean, log_std = self(obs)
         noise = torch.randn(mean.shape, device=mean.device, generator=generator)
         pre_tanh = mean + log_std.exp() * noise
-        # log-prob from the pre-tanh sample (never atanh of a saturated action); stable log(1 - tanh(u)^2)
+        # the log-prob from the pre-tanh sample (never atanh of a saturated action), stably
         gaussian_log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
         squash_correction = (2 * (np.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
         return torch.tanh(pre_tanh), gaussian_log_prob - squash_correction
@@ -288,7 +287,7 @@ class Actor(nn.Module):
 
 # [shared:rnd] begin
 class RND(nn.Module):
-    """Random network distillation on [obs, action]: bonus = coef * mean_k (f(x) - g(x))_k^2, g frozen and random."""
+    """Random network distillation on [obs, action]: bonus = coef * mean (f(x) - g(x))^2."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, coef):
         super().__init__()
@@ -310,7 +309,7 @@ class RND(nn.Module):
 
 # [shared:reward-model] begin
 class RewardModel(nn.Module):
-    """Reward regressor and terminal-mask classifier on [obs, action], stacked as a 2-member ensemble (one matmul each)."""
+    """Reward regressor and terminal-mask classifier on [obs, action], as a 2-member ensemble."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim):
         super().__init__()
@@ -322,18 +321,18 @@ class RewardModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, obs, actions):
-        """Predicted reward and the soft mask sigmoid(logit) in (0, 1) that labels offline transitions."""
+        """The predicted reward and the soft mask sigmoid(logit) that labels offline transitions."""
         reward, mask_logit = self(obs, actions)
         return reward, torch.sigmoid(mask_logit)
 
     @torch.no_grad()
     def mask(self, obs, actions):
-        """The soft mask alone: the `min` label needs no predicted reward, so only the mask member (a view) runs."""
+        """The soft mask alone, for the `min` label: only the mask member runs."""
         return torch.sigmoid(self.net(torch.cat([obs, actions], -1), slice(1, 2))[0, :, 0])
 
 
 def update_reward_model(reward_model, optimizer, online, num_slices):
-    """One Adam step on each of `num_slices` consecutive slices of the latest online batch (raw rewards, no bonus)."""
+    """An Adam step on each of `num_slices` slices of the newest online batch (no RND bonus)."""
     for obs, actions, rewards, masks in zip(*(x.chunk(num_slices) for x in online[:4])):
         reward, mask_logit = reward_model(obs, actions)
         reward_loss = F.mse_loss(reward, rewards)
@@ -350,7 +349,7 @@ def update_reward_model(reward_model, optimizer, online, num_slices):
 
 # [shared:rlpd-agent] begin
 class RLPDAgent(nn.Module):
-    """The actor, the critic ensemble, its target and the log-temperature; `rlpd_update` trains them."""
+    """The actor, the critics, their target and the log-temperature (`rlpd_update` trains them)."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, num_qs, init_temperature):
         super().__init__()
@@ -372,7 +371,7 @@ class RLPDAgent(nn.Module):
 
 def critic_loss_fn(agent, batch, next_actions, next_log_probs, members, alpha, args):
     with torch.no_grad():
-        # REDQ-style target: the min over a random subset of the target critics (one when num_min_qs=1)
+        # REDQ-style target: the min over a random subset of the target critics
         next_q = agent.critic_target(batch.next_observations, next_actions, members).min(0).values
         if args.backup_entropy:
             next_q = next_q - alpha * next_log_probs
@@ -426,19 +425,17 @@ def rlpd_update(agent, optimizers, batch, args, loss_fns=(critic_loss_fn, actor_
 
 
 def compile_loss_fns(setting, update_calls):
-    """The two loss functions, torch.compiled (`--compile`: yes, no, or auto when the run is long enough to repay the
-    compilation): Inductor fuses the LayerNorm, ReLU and loss arithmetic around the GEMMs, forward and backward."""
+    """The two loss functions, torch.compiled (--compile: yes, no, or auto when the run is long
+    enough to repay it): Inductor fuses LayerNorm, ReLU and loss arithmetic around the GEMMs."""
     if setting == "no" or (setting == "auto" and update_calls < 10_000):
         return critic_loss_fn, actor_loss_fn
-    print(
-        "the losses are compiled at the first update (about a minute the first time; --compile no runs eager)"
-    )
+    print("the losses compile at the first update (a minute the first time; --compile no: eager)")
     return torch.compile(critic_loss_fn), torch.compile(actor_loss_fn)
 
 
 def set_matmul_precision(setting, device):
-    """`--matmul-precision` for torch: TF32 on an NVIDIA GPU (cuBLAS, and cuDNN for the GRUs) unless float32 is asked
-    for; on a CPU float32 unless bf16 is (torch's own `high` would hand TF32 to oneDNN on CPUs with AMX-FP16)."""
+    """--matmul-precision for torch: TF32 on an NVIDIA GPU (cuBLAS, cuDNN for the GRUs) unless
+    float32 is asked for; on a CPU float32 unless bf16 is (`high` gives oneDNN TF32 on AMX-FP16)."""
     if device.type == "cuda":
         torch.set_float32_matmul_precision("highest" if setting == "float32" else "high")
         torch.backends.cudnn.allow_tf32 = setting != "float32"
@@ -467,7 +464,7 @@ def label_offline_batch(offline, args, min_reward, reward_model, rnd):
 
 
 def interleave(offline, online, num_minibatches):
-    """Every minibatch gets the same share of offline rows: [U*b_off] and [U*b_on] rows -> [U*(b_off+b_on)] rows."""
+    """Each minibatch gets its share of offline rows: [U*b_off], [U*b_on] -> [U*(b_off+b_on)]."""
     if offline is None:
         return online
     return Batch(
@@ -489,7 +486,7 @@ def interleave(offline, online, num_minibatches):
 
 # [shared:segments] begin
 def segment_starts(episode_ends, horizon):
-    """Start indices t whose segment t..t+H-1 stays inside one episode (an episode may end at the segment's last step)."""
+    """Start indices t whose segment t..t+H-1 stays in one episode (which may end at t+H-1)."""
     ends = np.asarray(episode_ends, dtype=np.int64)
     crossings = (
         np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
@@ -502,8 +499,8 @@ def segment_starts(episode_ends, horizon):
 
 @torch.no_grad()
 def run_skill(env, act, obs, skill, task, horizon, gamma, device):
-    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends) and the reward
-    sum_k gamma^k r_k of the executed steps."""
+    """One high-level step: up to H actions of `act(obs, skill)` (fewer if the episode ends), and
+    the reward sum_k gamma^k r_k of the executed steps."""
     reward, positions = 0.0, []
     for k in range(horizon):
         positions.append(obs[:2])
@@ -520,7 +517,7 @@ def run_skill(env, act, obs, skill, task, horizon, gamma, device):
 
 # [shared:segment-returns] begin
 def segment_returns(dataset, starts, horizon, gamma):
-    """Discounted reward sum_k gamma^k r_t+k up to and including a terminal, and mask 0 if the segment holds one."""
+    """The reward sum_k gamma^k r_t+k up to and with a terminal; mask 0 if the segment holds one."""
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
@@ -534,14 +531,14 @@ def segment_returns(dataset, starts, horizon, gamma):
 
 # [shared:skill-vae] begin
 def lecun_normal_(weight):
-    """Flax's lecun_normal: truncated normal with variance 1/fan_in (fan_in = the last dim of torch's [out, in])."""
+    """Flax's lecun_normal: truncated normal of variance 1/fan_in (torch's weight is [out, in])."""
     # std of a unit normal truncated at +-2
     std = (1.0 / weight.shape[1]) ** 0.5 / 0.87962566103423978
     nn.init.trunc_normal_(weight, std=std, a=-2 * std, b=2 * std)
 
 
 class GaussianMLP(nn.Module):
-    """MLP 2 x hidden (ReLU) -> mean and log-std heads (small init, log-std clipped to [-20, 2]): the prior and decoder."""
+    """The prior and the decoder: 2 ReLU layers -> mean and clipped log-std heads (small init)."""
 
     def __init__(self, in_dim, out_dim, hidden_dim):
         super().__init__()
@@ -569,7 +566,7 @@ def _no_reset_and_update_gradient(grad):
 
 
 class SkillEncoder(nn.Module):
-    """q(z | s_0..s_H-1, a_0..a_H-1): per-step obs MLP, concat the action, 2-layer bidirectional GRU, flatten, Dense."""
+    """q(z | s_0..s_H-1, a_0..a_H-1): a per-step obs MLP + action, bidirectional 2-layer GRU."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
         super().__init__()
@@ -602,7 +599,7 @@ class SkillEncoder(nn.Module):
 
 
 class SkillVAE(nn.Module):
-    """Encoder q(z|segment), state-conditioned prior p(z|s_0) and decoder pi(a|s, z) (OPAL as in SUPE's opal.py)."""
+    """Encoder q(z|segment), state-conditioned prior p(z|s_0), decoder pi(a|s, z): SUPE's OPAL."""
 
     def __init__(self, obs_dim, action_dim, hidden_dim, skill_dim, horizon):
         super().__init__()
@@ -611,7 +608,7 @@ class SkillVAE(nn.Module):
         self.decoder = GaussianMLP(obs_dim + skill_dim, action_dim, hidden_dim)
 
     def act(self, obs, skill, generator=None):
-        """A low-level action: a decoder sample clipped to [-1, 1] (also at evaluation, as the reference)."""
+        """A low-level action: a decoder sample clipped to [-1, 1] (at evaluation too)."""
         return self.decoder.sample(torch.cat([obs, skill], -1), generator).clamp(-1.0, 1.0)
 
 
@@ -622,7 +619,7 @@ def gaussian_kl(mean_q, log_std_q, mean_p, log_std_p):
 
 
 def vae_loss(vae, observations, actions, kl_coef):
-    """-log pi(a_t | s_t, z) averaged over (B, H) + kl_coef * KL(q(z|segment) || p(z|s_0)); z from q, reparameterised."""
+    """-log pi(a_t | s_t, z) averaged over (B, H) + kl_coef * KL(q(z|segment) || p(z|s_0))."""
     mean_q, log_var_q = vae.encoder(observations, actions)
     log_std_q = 0.5 * log_var_q
     skill = mean_q + log_std_q.exp() * torch.randn_like(mean_q)
@@ -655,8 +652,8 @@ def skill_settings(args, task, obs_dim, action_dim):
 
 
 def draw_distinct(n, k):
-    """k distinct indices in [0, n), uniform over the k-subsets (the reference's draw without replacement), without
-    permuting all n every step: draw k at random, then redraw the duplicates (rare when k << n)."""
+    """k distinct indices in [0, n), uniform over the k-subsets (the reference's draw without
+    replacement), without permuting all n every step: draw k, then redraw the duplicates (rare)."""
     if 2 * k > n:  # duplicates would be common: a permutation is then the cheaper draw
         return torch.randperm(n)[:k]
     chosen = torch.randint(n, (k,))
@@ -666,8 +663,8 @@ def draw_distinct(n, k):
 
 
 def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
-    """The offline phase: `offline_steps` Adam steps on batches of segments drawn without replacement, logged to
-    runs/<run>/pretraining; with --checkpoint-frequency N, a resumable checkpoint every N steps."""
+    """The offline phase: `offline_steps` Adam steps on batches of segments (without replacement),
+    logged to runs/<run>/pretraining; with --checkpoint-frequency N, a checkpoint every N steps."""
     if len(starts) == 0:
         experiment.fail(
             f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon"
@@ -681,19 +678,14 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
         torch.set_rng_state(resume["torch_rng"])
         first_step = resume["offline_step"] + 1
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
-    writer = SummaryWriter(
-        f"runs/{run_name}/pretraining", purge_step=first_step if resume else None
-    )
     observations = torch.as_tensor(dataset.observations)
     # as the reference's D4RLDataset
     actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))
-    starts, offsets, step_start = (
-        torch.as_tensor(starts),
-        torch.arange(args.skill_horizon),
-        time.time(),
-    )
+    starts, offsets = torch.as_tensor(starts), torch.arange(args.skill_horizon)
     # a dataset of fewer segments gives all of them
     batch_size = min(args.vae_batch_size, len(starts))
+    script, log_frequency = os.path.basename(__file__), args.vae_log_frequency
+    progress = experiment.OfflineProgress(args, run_name, script, first_step, log_frequency)
     for offline_step in range(first_step, args.offline_steps + 1):
         index = starts[draw_distinct(len(starts), batch_size)][:, None] + offsets  # [batch, H]
         loss, recon_loss, kl_loss = vae_loss(
@@ -702,41 +694,11 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        if offline_step % args.vae_log_frequency == 0 or offline_step == args.offline_steps:
-            step_time = (time.time() - step_start) / (
-                offline_step % args.vae_log_frequency or args.vae_log_frequency
-            )
-            if not np.isfinite(loss.item()):
-                experiment.fail(f"offline/vae_loss is {loss.item()} at offline step {offline_step}")
-            writer.add_scalar("offline/recon_loss", recon_loss.item(), offline_step)
-            writer.add_scalar("offline/kl_loss", kl_loss.item(), offline_step)
-            writer.add_scalar("offline/step_time", step_time, offline_step)
-            eta = (args.offline_steps - offline_step) * step_time / 3600
-            print(
-                f"offline step {offline_step}/{args.offline_steps}  recon {recon_loss.item():.3f}  kl {kl_loss.item():.3f}  "
-                f"{step_time * 1e3:.0f} ms/step  ETA {eta:.2f} h",
-                flush=True,
-            )
-            step_start = time.time()
+        progress.log(offline_step, {"recon_loss": recon_loss, "kl_loss": kl_loss})
         if args.checkpoint_frequency and offline_step % args.checkpoint_frequency == 0:
-            state = {
-                "skills": vae.state_dict(),
-                "skills_optimizer": optimizer.state_dict(),
-                "torch_rng": torch.get_rng_state(),
-            }
-            experiment.save_checkpoint(
-                f"runs/{run_name}/checkpoint.pt",
-                {
-                    "script": os.path.basename(__file__),
-                    "args": vars(args),
-                    "run_name": run_name,
-                    "phase": "offline",
-                    "global_step": 0,
-                    "offline_step": offline_step,
-                    **state,
-                },
-            )
-    writer.close()
+            state = dict(skills=vae.state_dict(), skills_optimizer=optimizer.state_dict())
+            progress.save_checkpoint(offline_step, state | {"torch_rng": torch.get_rng_state()})
+    progress.writer.close()
 
 
 # [shared:skill-vae] end
@@ -957,14 +919,15 @@ if __name__ == "__main__":
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
 
+    # what the online phase trains, in every checkpoint and in --save-model's file
+    modules = dict(agent=agent, rnd=rnd, reward_model=reward_model)
     episode_index = 0  # training episodes started: each has its own reset seed
     first_goal_step, last_eval_success = None, float("nan")
     # the newest online minibatch (the reward model trains on it) and the newest losses
     online, losses = None, {}
     if checkpoint:
-        agent.load_state_dict(checkpoint["agent"])
-        rnd.load_state_dict(checkpoint["rnd"])
-        reward_model.load_state_dict(checkpoint["reward_model"])
+        for name, module in modules.items():
+            module.load_state_dict(checkpoint[name])
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(checkpoint["optimizers"][name])
         online_buffer.load_state_dict(checkpoint["online_buffer"])
@@ -983,9 +946,7 @@ if __name__ == "__main__":
             "phase": "online",
             "global_step": step,
             "episode_index": episode_index,
-            "agent": agent.state_dict(),
-            "rnd": rnd.state_dict(),
-            "reward_model": reward_model.state_dict(),
+            **{name: module.state_dict() for name, module in modules.items()},
             "vae": vae.state_dict(),
             "optimizers": {name: optimizer.state_dict() for name, optimizer in optimizers.items()},
             "online_buffer": online_buffer.state_dict(),
@@ -1114,13 +1075,8 @@ if __name__ == "__main__":
 
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
-        model = {
-            "agent": agent.state_dict(),
-            "vae": vae.state_dict(),
-            "rnd": rnd.state_dict(),
-            "reward_model": reward_model.state_dict(),
-        }
-        torch.save({"args": vars(args), **model}, model_path)
+        weights = {name: module.state_dict() for name, module in modules.items()}
+        torch.save({"args": vars(args), **weights, "vae": vae.state_dict()}, model_path)
         print(f"model saved to {model_path}")
     progress.done(global_step, last_eval_success, first_goal_step, args.skill_horizon)
     env.close()

@@ -28,6 +28,12 @@ SCRIPTS = {
 }
 
 
+def intervals(module):
+    """field -> the interval its flag must lie in: the script's FLAG_RANGES and the common ones."""
+    ranges = [*experiment.COMMON_FLAG_RANGES.items(), *module.FLAG_RANGES.items()]
+    return {field: interval for interval, fields in ranges for field in fields.split()}
+
+
 def numeric_fields(module):
     numeric = {int, float, typing.Optional[int], typing.Optional[float]}
     return [field.name for field in dataclasses.fields(module.Args) if field.type in numeric]
@@ -56,10 +62,10 @@ def refusal(capsys, call):
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_every_numeric_flag_has_a_range_and_the_same_one_everywhere(name):
     module = SCRIPTS[name]
-    assert sorted(module.FLAG_RANGES) == sorted(numeric_fields(module))
+    assert sorted(intervals(module)) == sorted(numeric_fields(module))
     for other in SCRIPTS.values():
-        for field in set(module.FLAG_RANGES) & set(other.FLAG_RANGES):
-            assert module.FLAG_RANGES[field] == other.FLAG_RANGES[field], field
+        for field in set(intervals(module)) & set(intervals(other)):
+            assert intervals(module)[field] == intervals(other)[field], field
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
@@ -67,8 +73,8 @@ def test_every_numeric_flag_outside_its_range_is_refused_by_name(name, capsys):
     module = SCRIPTS[name]
     experiment.check_flags(module.Args(), module.FLAG_RANGES)  # the defaults pass
     # no cross-check
-    base = module.Args(**({"offline_ratio": 0.0} if "offline_ratio" in module.FLAG_RANGES else {}))
-    for field, interval in module.FLAG_RANGES.items():
+    base = module.Args(**({"offline_ratio": 0.0} if "offline_ratio" in intervals(module) else {}))
+    for field, interval in intervals(module).items():
         integer = int in typing.get_args(module.Args.__dataclass_fields__[field].type) or (
             module.Args.__dataclass_fields__[field].type is int
         )
@@ -76,7 +82,7 @@ def test_every_numeric_flag_outside_its_range_is_refused_by_name(name, capsys):
         if interval[0] == "[":  # the lowest allowed value is allowed
             experiment.check_flags(
                 dataclasses.replace(base, **{field: int(low) if integer else low}),
-                {field: interval},
+                {interval: field},
             )
         for value in values_outside(interval, integer):
             args = dataclasses.replace(module.Args(), **{field: value})
