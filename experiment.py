@@ -73,6 +73,15 @@ def check_flags(args, ranges):
             fail(f"{flag} needs {module}: pip install {module}")
 
 
+def check_skill_horizon(task, horizon):
+    """A skill ends where an episode may end: H must divide the task's episode length."""
+    if task.max_episode_steps % horizon:
+        length = task.max_episode_steps
+        fail(
+            f"--skill-horizon {horizon} does not divide the episode length {length} of {task.name}"
+        )
+
+
 def numpy_rng_state():
     """NumPy's global generator state as plain values and a tensor (what the safe loader accepts)."""
     name, keys, position, has_gauss, cached_gaussian = np.random.get_state()

@@ -473,13 +473,9 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(
-            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
-        )
-        self.storage = {
-            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
-            for key, dim in shapes.items()
-        }
+        dims = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1)
+        dims.update(next_observations=obs_dim)
+        self.storage = {key: torch.zeros(capacity, dim, device=device) for key, dim in dims.items()}
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -490,9 +486,8 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(
-                value, dtype=torch.float32
-            ).reshape(count, -1)
+            rows = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = rows
         self.size += count
 
     def sample(self, count):
@@ -590,12 +585,10 @@ if __name__ == "__main__":
     )
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
-    # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = (
-        offline_buffer is not None
-        and args.offline_relabel_type != "gt"
-        and online_per_minibatch > 0
-    )
+    # the RM learns from the online rows of the agent's batches, when it labels something (the
+    # reference trains it anyway)
+    rm_labels_offline = offline_buffer is not None and args.offline_relabel_type != "gt"
+    train_reward_model = rm_labels_offline and online_per_minibatch > 0
     free_cells = tasks.free_cells(task)
     visited_cells = set()
 

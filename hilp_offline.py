@@ -499,14 +499,10 @@ def interleave(offline, online, num_minibatches):
 # [shared:segments] begin
 def segment_starts(episode_ends, horizon):
     """Start indices t whose segment t..t+H-1 stays in one episode (which may end at t+H-1)."""
-    ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = (
-        np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
-        if horizon > 1
-        else np.zeros(len(ends))
-    )
+    ends_before = np.concatenate([[0], np.cumsum(episode_ends, dtype=np.int64)])  # in 0..t-1
+    count = max(len(episode_ends) - horizon + 1, 0)
     # no episode end among t..t+H-2
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)
+    return np.flatnonzero(ends_before[horizon - 1 : horizon - 1 + count] == ends_before[:count])
 
 
 @torch.no_grad()
@@ -533,9 +529,8 @@ def segment_returns(dataset, starts, horizon, gamma):
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[
-        :, -1
-    ]
+    discounted = dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)
+    return discounted.sum(1), alive[:, -1]
 
 
 # [shared:segment-returns] end
@@ -576,12 +571,8 @@ class HILP(nn.Module):
         self.skill_critics = nn.ModuleList(
             LayerNormMLP(obs_dim + skill_dim + action_dim, hidden_dim, 1) for _ in range(2)
         )
-        self.phi_target, self.skill_critics_target = (
-            copy.deepcopy(self.phi),
-            copy.deepcopy(self.skill_critics),
-        )
-        self.phi_target.requires_grad_(False)
-        self.skill_critics_target.requires_grad_(False)
+        self.phi_target = copy.deepcopy(self.phi).requires_grad_(False)
+        self.skill_critics_target = copy.deepcopy(self.skill_critics).requires_grad_(False)
         self.actor_trunk = nn.Sequential(*mlp(obs_dim + skill_dim, hidden_dim, 3, 1)[:-1])
         self.actor_mean = nn.Linear(hidden_dim, action_dim)
         flax_init_(self.actor_mean.weight.T, self.actor_mean.bias)
@@ -599,16 +590,14 @@ class HILP(nn.Module):
         return self.phi[0](obs)
 
     def actor(self, obs, skill):
-        return self.actor_mean(
-            self.actor_trunk(torch.cat([obs, skill], -1))
-        ), self.actor_log_std.clamp(-5.0, 2.0)
+        mean = self.actor_mean(self.actor_trunk(torch.cat([obs, skill], -1)))
+        return mean, self.actor_log_std.clamp(-5.0, 2.0)
 
     def act(self, obs, skill, generator=None):
         """A low-level action: a sample of the skill actor clipped to [-1, 1] (also at evaluation, as the reference)."""
         mean, log_std = self.actor(obs, skill)
-        return (
-            mean + log_std.exp() * torch.randn(mean.shape, device=mean.device, generator=generator)
-        ).clamp(-1.0, 1.0)
+        noise = torch.randn(mean.shape, device=mean.device, generator=generator)
+        return (mean + log_std.exp() * noise).clamp(-1.0, 1.0)
 
 
 # ALGO LOGIC: algorithm functions
@@ -652,27 +641,18 @@ def hilp_losses(hilp, batch, goals, success, skills, args):
             - hilp.values(hilp.phi_target, obs, goals).mean(0)
         )
         targets = rewards + args.hilp_gamma * masks * next_v  # one TD target per phi
-    value_loss = (
-        expectile_loss(advantage, targets - hilp.values(hilp.phi, obs, goals), args.value_expectile)
-        .mean(1)
-        .sum()
-    )
+    difference = targets - hilp.values(hilp.phi, obs, goals)
+    value_loss = expectile_loss(advantage, difference, args.value_expectile).mean(1).sum()
 
     with torch.no_grad():  # the skill reward: progress of phi along the skill direction
         skill_reward = ((hilp.represent(next_obs) - hilp.represent(obs)) * skills).sum(-1)
-        target_q = (
-            torch.stack([critic(obs, skills, actions) for critic in hilp.skill_critics_target])
-            .min(0)
-            .values.squeeze(-1)
-        )
-        # no done mask
-        critic_target = skill_reward + args.hilp_gamma * hilp.skill_value(next_obs, skills).squeeze(
-            -1
-        )
+        target_qs = [critic(obs, skills, actions) for critic in hilp.skill_critics_target]
+        target_q = torch.stack(target_qs).min(0).values.squeeze(-1)
+        next_skill_v = hilp.skill_value(next_obs, skills).squeeze(-1)
+        critic_target = skill_reward + args.hilp_gamma * next_skill_v  # no done mask
     skill_v = hilp.skill_value(obs, skills).squeeze(-1)
-    skill_value_loss = expectile_loss(
-        target_q - skill_v, target_q - skill_v, args.skill_expectile
-    ).mean()
+    skill_advantage = target_q - skill_v
+    skill_value_loss = expectile_loss(skill_advantage, skill_advantage, args.skill_expectile).mean()
     q = torch.stack([critic(obs, skills, actions).squeeze(-1) for critic in hilp.skill_critics])
     skill_critic_loss = (q - critic_target).pow(2).mean(1).sum()
 
@@ -696,18 +676,14 @@ SKILL_KIND = "HILP"  # the skills.pt kind this script writes and reads
 
 def hilp_settings(args, task, obs_dim, action_dim):
     """What shapes the HILP skills; a skills.pt made with other values is refused."""
-    shapes = dict(
-        obs_dim=obs_dim,
-        action_dim=action_dim,
-        skill_dim=args.skill_dim,
-        hilp_hidden_dim=args.hilp_hidden_dim,
-    )
-    return dict(skill_maze=tasks.skill_maze(task), **shapes)
+    shapes = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim)
+    return dict(skill_maze=tasks.skill_maze(task), hilp_hidden_dim=args.hilp_hidden_dim, **shapes)
 
 
 def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
-    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill directions, logged to
-    logged to runs/<run>/pretraining; with --checkpoint-frequency N, a checkpoint every N steps."""
+    """The offline phase: `offline_steps` Adam steps on random transitions, goals and skill
+    directions, logged to runs/<run>/pretraining; with --checkpoint-frequency N, a checkpoint every N
+    steps."""
     optimizer = torch.optim.Adam([p for p in hilp.parameters() if p.requires_grad], lr=args.hilp_lr)
     first_step = 1
     if resume:
@@ -728,13 +704,9 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
     )
     last_index = torch.as_tensor(last_index_of_episode(dataset.episode_ends))
     all_observations = buffer.storage["observations"]
-    fixed_skills = None
-    if args.hilp_fixed_skills:  # drawn once, before the first step (and kept in the checkpoint)
-        fixed_skills = (
-            resume["fixed_skills"]
-            if resume
-            else random_skills(args.hilp_batch_size, args.skill_dim, device)
-        )
+    fixed_skills = resume["fixed_skills"] if resume else None
+    if args.hilp_fixed_skills and not resume:  # drawn once, before the first step; checkpointed
+        fixed_skills = random_skills(args.hilp_batch_size, args.skill_dim, device)
     if resume:  # last, so nothing above draws from the restored stream
         torch.set_rng_state(resume["torch_rng"])
     targets = [(hilp.phi_target, hilp.phi), (hilp.skill_critics_target, hilp.skill_critics)]
@@ -747,11 +719,9 @@ def pretrain_hilp(hilp, dataset, args, run_name, device, resume=None):
         )
         batch = Batch(*(buffer.storage[key][index.to(device)] for key in Batch._fields))
         # the correct HILP resamples the skills every batch; the fork SUPE used reused one batch (hilp_fixed_skills)
-        skills = (
-            fixed_skills
-            if fixed_skills is not None
-            else random_skills(args.hilp_batch_size, args.skill_dim, device)
-        )
+        skills = fixed_skills
+        if skills is None:
+            skills = random_skills(args.hilp_batch_size, args.skill_dim, device)
         loss, losses = hilp_losses(
             hilp, batch, all_observations[goal_index.to(device)], success.to(device), skills, args
         )
@@ -784,9 +754,8 @@ def relabel_segments(dataset, starts, hilp, horizon, gamma, device, chunk=65536)
         start = starts[begin : begin + chunk]
         obs = torch.as_tensor(dataset.observations[start], device=device)
         later = torch.as_tensor(dataset.next_observations[start + horizon - 1], device=device)
-        labels.append(
-            torch.tanh(unit_skill(hilp.represent(later) - hilp.represent(obs))).cpu().numpy()
-        )
+        skill = unit_skill(hilp.represent(later) - hilp.represent(obs))
+        labels.append(torch.tanh(skill).cpu().numpy())
     rewards, masks = segment_returns(dataset, starts, horizon, gamma)
     return dict(
         observations=dataset.observations[starts],
@@ -815,13 +784,9 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(
-            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
-        )
-        self.storage = {
-            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
-            for key, dim in shapes.items()
-        }
+        dims = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1)
+        dims.update(next_observations=obs_dim)
+        self.storage = {key: torch.zeros(capacity, dim, device=device) for key, dim in dims.items()}
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -832,9 +797,8 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(
-                value, dtype=torch.float32
-            ).reshape(count, -1)
+            rows = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = rows
         self.size += count
 
     def sample(self, count):
@@ -864,10 +828,7 @@ if __name__ == "__main__":
     args = tyro.cli(Args)
     experiment.check_flags(args, FLAG_RANGES)
     task = tasks.resolve_task(args)
-    if task.max_episode_steps % args.skill_horizon:
-        experiment.fail(
-            f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
-        )
+    experiment.check_skill_horizon(task, args.skill_horizon)
 
     # TRY NOT TO MODIFY: seeding
     # [shared:seeding] begin
@@ -937,14 +898,12 @@ if __name__ == "__main__":
         # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
         dataset_min_reward = float(segments["rewards"].min())
     del dataset
-    online_buffer = ReplayBuffer(
-        obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
-    )
+    capacity = args.buffer_size or args.total_timesteps
+    online_buffer = ReplayBuffer(obs_dim, args.skill_dim, capacity, device)
 
     # ALGO LOGIC: the online high-level agent over tanh-squashed skills
-    agent = RLPDAgent(
-        obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature
-    ).to(device)
+    agent = RLPDAgent(obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature)
+    agent.to(device)
     rnd = RND(obs_dim, args.skill_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, args.skill_dim, args.hidden_dim).to(device)
     optimizers = {
@@ -952,18 +911,15 @@ if __name__ == "__main__":
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
-    update_calls = (
-        (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
-    )
+    skill_steps = (args.total_timesteps - args.learning_starts) // args.skill_horizon
+    update_calls = skill_steps * args.updates_per_step
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
-    # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = (
-        offline_buffer is not None
-        and args.offline_relabel_type != "gt"
-        and online_per_minibatch > 0
-    )
+    # the RM learns from the online rows of the agent's batches, when it labels something (the
+    # reference trains it anyway)
+    rm_labels_offline = offline_buffer is not None and args.offline_relabel_type != "gt"
+    train_reward_model = rm_labels_offline and online_per_minibatch > 0
     free_cells = tasks.free_cells(task)
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5

@@ -487,14 +487,10 @@ def interleave(offline, online, num_minibatches):
 # [shared:segments] begin
 def segment_starts(episode_ends, horizon):
     """Start indices t whose segment t..t+H-1 stays in one episode (which may end at t+H-1)."""
-    ends = np.asarray(episode_ends, dtype=np.int64)
-    crossings = (
-        np.convolve(ends, np.ones(horizon - 1, dtype=np.int64), mode="valid")
-        if horizon > 1
-        else np.zeros(len(ends))
-    )
+    ends_before = np.concatenate([[0], np.cumsum(episode_ends, dtype=np.int64)])  # in 0..t-1
+    count = max(len(episode_ends) - horizon + 1, 0)
     # no episode end among t..t+H-2
-    return np.flatnonzero(crossings[: len(ends) - horizon + 1] == 0)
+    return np.flatnonzero(ends_before[horizon - 1 : horizon - 1 + count] == ends_before[:count])
 
 
 @torch.no_grad()
@@ -521,9 +517,8 @@ def segment_returns(dataset, starts, horizon, gamma):
     index = starts[:, None] + np.arange(horizon)
     alive = np.cumprod(1.0 - dataset.terminals[index], axis=1)  # 0 from the terminal step on
     alive_before = np.concatenate([np.ones((len(starts), 1)), alive[:, :-1]], axis=1)
-    return (dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)).sum(1), alive[
-        :, -1
-    ]
+    discounted = dataset.rewards[index] * alive_before * gamma ** np.arange(horizon)
+    return discounted.sum(1), alive[:, -1]
 
 
 # [shared:segment-returns] end
@@ -623,10 +618,8 @@ def vae_loss(vae, observations, actions, kl_coef):
     mean_q, log_var_q = vae.encoder(observations, actions)
     log_std_q = 0.5 * log_var_q
     skill = mean_q + log_std_q.exp() * torch.randn_like(mean_q)
-    horizon = observations.shape[1]
-    mean_a, log_std_a = vae.decoder(
-        torch.cat([observations, skill[:, None].expand(-1, horizon, -1)], -1)
-    )
+    skills = skill[:, None].expand(-1, observations.shape[1], -1)  # the same z at every step
+    mean_a, log_std_a = vae.decoder(torch.cat([observations, skills], -1))
     log_prob = (
         -0.5 * ((actions - mean_a) / log_std_a.exp()).pow(2) - log_std_a - 0.5 * np.log(2 * np.pi)
     ).sum(-1)
@@ -642,13 +635,9 @@ SKILL_KIND = "trajectory-VAE"
 
 def skill_settings(args, task, obs_dim, action_dim):
     """What shapes the skills; a skills.pt made with other values is refused."""
-    settings = dict(
-        obs_dim=obs_dim,
-        action_dim=action_dim,
-        skill_dim=args.skill_dim,
-        skill_horizon=args.skill_horizon,
-    )
-    return dict(skill_maze=tasks.skill_maze(task), vae_hidden_dim=args.vae_hidden_dim, **settings)
+    settings = dict(obs_dim=obs_dim, action_dim=action_dim, skill_dim=args.skill_dim)
+    settings.update(skill_horizon=args.skill_horizon, vae_hidden_dim=args.vae_hidden_dim)
+    return dict(skill_maze=tasks.skill_maze(task), **settings)
 
 
 def draw_distinct(n, k):
@@ -670,20 +659,17 @@ def pretrain_skills(vae, dataset, starts, args, run_name, device, resume=None):
             f"the offline data has no {args.skill_horizon}-step segment inside one episode: lower --skill-horizon"
         )
     optimizer = torch.optim.Adam(vae.parameters(), lr=args.vae_lr)
-    first_step = 1
+    first_step = resume["offline_step"] + 1 if resume else 1
     if resume:
         vae.load_state_dict(resume["skills"])
         optimizer.load_state_dict(resume["skills_optimizer"])
-        # nothing below draws random numbers before the first step
-        torch.set_rng_state(resume["torch_rng"])
-        first_step = resume["offline_step"] + 1
+        torch.set_rng_state(resume["torch_rng"])  # nothing below draws before the first step
         print(f"resumed {args.resume} at offline step {resume['offline_step']}")
     observations = torch.as_tensor(dataset.observations)
     # as the reference's D4RLDataset
     actions = torch.as_tensor(np.clip(dataset.actions, -1 + 1e-5, 1 - 1e-5))
     starts, offsets = torch.as_tensor(starts), torch.arange(args.skill_horizon)
-    # a dataset of fewer segments gives all of them
-    batch_size = min(args.vae_batch_size, len(starts))
+    batch_size = min(args.vae_batch_size, len(starts))  # fewer segments: all of them
     script, log_frequency = os.path.basename(__file__), args.vae_log_frequency
     progress = experiment.OfflineProgress(args, run_name, script, first_step, log_frequency)
     for offline_step in range(first_step, args.offline_steps + 1):
@@ -712,15 +698,9 @@ def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
     for begin in range(0, len(starts), chunk):
         index = starts[begin : begin + chunk, None] + np.arange(horizon)  # [n, H]
         observations = torch.as_tensor(dataset.observations[index], device=device)
-        actions = torch.as_tensor(
-            np.clip(dataset.actions[index], -1 + 1e-5, 1 - 1e-5), device=device
-        )
-        labels.append(
-            torch.tanh(vae.encoder(observations, actions)[0])
-            .clamp(-1 + 1e-5, 1 - 1e-5)
-            .cpu()
-            .numpy()
-        )
+        actions = np.clip(dataset.actions[index], -1 + 1e-5, 1 - 1e-5)
+        mean = vae.encoder(observations, torch.as_tensor(actions, device=device))[0]
+        labels.append(torch.tanh(mean).clamp(-1 + 1e-5, 1 - 1e-5).cpu().numpy())
     rewards, masks = segment_returns(dataset, starts, horizon, gamma)
     return dict(
         observations=dataset.observations[starts],
@@ -732,7 +712,7 @@ def relabel_segments(dataset, starts, vae, horizon, gamma, device, chunk=8192):
 
 
 def kl_actor_loss_fn(prior, coef):
-    """The "Ours (KL)" actor loss: mean(coef * KL(pi(z|s) || p(z|s)) - Q); z = arctanh(a) is the policy's Gaussian."""
+    """The "Ours (KL)" actor loss: mean(coef * KL(pi(z|s) || p(z|s)) - Q), z = arctanh(a)."""
 
     def actor_loss(actor, critic, obs, alpha):
         actions, log_probs = actor.sample(obs)
@@ -761,13 +741,9 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim, action_dim, capacity, device):
         self.capacity, self.size = capacity, 0
-        shapes = dict(
-            observations=obs_dim, actions=action_dim, rewards=1, masks=1, next_observations=obs_dim
-        )
-        self.storage = {
-            key: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
-            for key, dim in shapes.items()
-        }
+        dims = dict(observations=obs_dim, actions=action_dim, rewards=1, masks=1)
+        dims.update(next_observations=obs_dim)
+        self.storage = {key: torch.zeros(capacity, dim, device=device) for key, dim in dims.items()}
 
     def add(self, obs, action, reward, mask, next_obs):
         index = self.size % self.capacity
@@ -778,9 +754,8 @@ class ReplayBuffer:
     def extend(self, **arrays):
         count = len(arrays["observations"])
         for key, value in arrays.items():
-            self.storage[key][self.size : self.size + count] = torch.as_tensor(
-                value, dtype=torch.float32
-            ).reshape(count, -1)
+            rows = torch.as_tensor(value, dtype=torch.float32).reshape(count, -1)
+            self.storage[key][self.size : self.size + count] = rows
         self.size += count
 
     def sample(self, count):
@@ -810,10 +785,7 @@ if __name__ == "__main__":
     args = tyro.cli(Args)
     experiment.check_flags(args, FLAG_RANGES)
     task = tasks.resolve_task(args)
-    if task.max_episode_steps % args.skill_horizon:
-        experiment.fail(
-            f"--skill-horizon {args.skill_horizon} does not divide the episode length {task.max_episode_steps} of {task.name}"
-        )
+    experiment.check_skill_horizon(task, args.skill_horizon)
 
     # TRY NOT TO MODIFY: seeding
     # [shared:seeding] begin
@@ -835,9 +807,8 @@ if __name__ == "__main__":
         run_name = checkpoint["run_name"]
 
     # ALGO LOGIC: offline phase, the skills
-    vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon).to(
-        device
-    )
+    vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon)
+    vae.to(device)
     # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
     resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
     checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
@@ -885,14 +856,12 @@ if __name__ == "__main__":
         # antmaze: -(1 + .99 + .99^2 + .99^3) = -3.94
         dataset_min_reward = float(segments["rewards"].min())
     del dataset
-    online_buffer = ReplayBuffer(
-        obs_dim, args.skill_dim, args.buffer_size or args.total_timesteps, device
-    )
+    capacity = args.buffer_size or args.total_timesteps
+    online_buffer = ReplayBuffer(obs_dim, args.skill_dim, capacity, device)
 
     # ALGO LOGIC: the online high-level agent over tanh-squashed skills
-    agent = RLPDAgent(
-        obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature
-    ).to(device)
+    agent = RLPDAgent(obs_dim, args.skill_dim, args.hidden_dim, args.num_qs, args.init_temperature)
+    agent.to(device)
     rnd = RND(obs_dim, args.skill_dim, args.hidden_dim, args.rnd_coef).to(device)
     reward_model = RewardModel(obs_dim, args.skill_dim, args.hidden_dim).to(device)
     optimizers = {
@@ -900,21 +869,18 @@ if __name__ == "__main__":
         "rnd": torch.optim.Adam(rnd.predictor.parameters(), lr=3e-4, fused=True),
         "reward_model": torch.optim.Adam(reward_model.parameters(), lr=3e-4, fused=True),
     }
-    update_calls = (
-        (args.total_timesteps - args.learning_starts) // args.skill_horizon * args.updates_per_step
-    )
+    skill_steps = (args.total_timesteps - args.learning_starts) // args.skill_horizon
+    update_calls = skill_steps * args.updates_per_step
     critic_loss, actor_loss = compile_loss_fns(args.compile, update_calls)
     # "Ours (KL)": SPiRL's KL to the skill prior replaces the entropy bonus
     if args.prior_kl_coef > 0:
         actor_loss = kl_actor_loss_fn(vae.prior, args.prior_kl_coef)
     offline_per_minibatch = round(args.batch_size * args.offline_ratio) if offline_buffer else 0
     online_per_minibatch = args.batch_size - offline_per_minibatch
-    # the RM learns from the online rows of the agent's batches, when it labels something (the reference trains it anyway)
-    train_reward_model = (
-        offline_buffer is not None
-        and args.offline_relabel_type != "gt"
-        and online_per_minibatch > 0
-    )
+    # the RM learns from the online rows of the agent's batches, when it labels something (the
+    # reference trains it anyway)
+    rm_labels_offline = offline_buffer is not None and args.offline_relabel_type != "gt"
+    train_reward_model = rm_labels_offline and online_per_minibatch > 0
     free_cells = tasks.free_cells(task)
     visited_cells = set()
     horizon, tanh_bound = args.skill_horizon, 1 - 1e-5
