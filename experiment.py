@@ -34,6 +34,7 @@ COMMON_FLAG_RANGES = {
     "[1, inf)": "eval_frequency eval_episodes",
     "[0, inf)": "checkpoint_frequency",
 }
+WRITABLE = "start the run from a writable directory"
 # recorded in every run
 LIBRARIES = ("torch", "gymnasium", "gymnasium-robotics", "mujoco", "minari")
 # the path and step of the newest checkpoint this process wrote, for the interruption line
@@ -59,15 +60,13 @@ def check_flags(args, ranges):
     if (offline_ratio > 0 and offline_rows == 0) or (
         offline_ratio < 1 and offline_rows == args.batch_size
     ):
-        fail(
-            f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size} leaves no offline or no online row"
-        )
+        split = f"--offline-ratio {offline_ratio} of --batch-size {args.batch_size}"
+        fail(f"{split} leaves no offline or no online row")
     if args.dataset_id is not None and args.dataset_path is not None:
         fail("--dataset-id and --dataset-path both name the offline data: pass one")
     if os.sep in args.exp_name or args.exp_name in ("", ".", ".."):
-        fail(
-            f"--exp-name {args.exp_name!r} must be a plain name: it becomes part of the run folder's name"
-        )
+        why = "it becomes part of the run folder's name"
+        fail(f"--exp-name {args.exp_name!r} must be a plain name: {why}")
     for flag, module in (("--track", "wandb"), ("--capture-video", "moviepy")):
         if getattr(args, flag[2:].replace("-", "_")) and importlib.util.find_spec(module) is None:
             fail(f"{flag} needs {module}: pip install {module}")
@@ -76,23 +75,15 @@ def check_flags(args, ranges):
 def check_skill_horizon(task, horizon):
     """A skill ends where an episode may end: H must divide the task's episode length."""
     if task.max_episode_steps % horizon:
-        length = task.max_episode_steps
-        fail(
-            f"--skill-horizon {horizon} does not divide the episode length {length} of {task.name}"
-        )
+        episode = f"the episode length {task.max_episode_steps} of {task.name}"
+        fail(f"--skill-horizon {horizon} does not divide {episode}")
 
 
 def numpy_rng_state():
     """NumPy's global generator state as plain values and a tensor (what the safe loader accepts)."""
-    name, keys, position, has_gauss, cached_gaussian = np.random.get_state()
-    keys = torch.from_numpy(keys.astype(np.int64))
-    return dict(
-        name=name,
-        keys=keys,
-        position=int(position),
-        has_gauss=has_gauss,
-        cached_gaussian=cached_gaussian,
-    )
+    name, keys, position, has_gauss, gaussian = np.random.get_state()
+    state = dict(name=name, keys=torch.from_numpy(keys.astype(np.int64)), position=int(position))
+    return state | dict(has_gauss=has_gauss, cached_gaussian=gaussian)
 
 
 def set_numpy_rng_state(state):
@@ -107,12 +98,10 @@ def save_checkpoint(path, state):
     torch.save({"format": CHECKPOINT_FORMAT, **state}, path + ".tmp")
     os.replace(path + ".tmp", path)
     offline = state.get("phase") == "offline"
-    newest_checkpoint.update(
-        path=path,
-        step=f"offline step {state['offline_step']}"
-        if offline
-        else f"env step {state['global_step']}",
+    where = (
+        f"offline step {state['offline_step']}" if offline else f"env step {state['global_step']}"
     )
+    newest_checkpoint.update(path=path, step=where)
 
 
 def load_checkpoint(path, script, args):
@@ -126,47 +115,35 @@ def load_checkpoint(path, script, args):
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     # a damaged file, an older format, or one that would run code when unpickled
     except Exception as error:
-        reason = (
-            str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
-        )
-        fail(
-            f"cannot read checkpoint {path} with the safe loader, which refuses anything that holds code: {reason}"
-        )
+        reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else ""
+        loader = "the safe loader, which refuses anything that holds code"
+        fail(f"cannot read checkpoint {path} with {loader}: {reason or type(error).__name__}")
     if not isinstance(checkpoint, dict) or "run_name" not in checkpoint:
         skills = isinstance(checkpoint, dict) and "skills" in checkpoint
-        fail(
-            f"{path} is not a run checkpoint"
-            + ("; it holds pretrained skills: pass it as --skill-checkpoint" * skills)
-        )
+        hint = "; it holds pretrained skills: pass it as --skill-checkpoint" * skills
+        fail(f"{path} is not a run checkpoint{hint}")
     if checkpoint.get("script") != script:
         writer = checkpoint.get("script", "an older version of these scripts")
-        fail(
-            f"checkpoint {path} was written by {writer}, not by {script}: resume it with the script that made it"
-        )
+        hint = "resume it with the script that made it"
+        fail(f"checkpoint {path} was written by {writer}, not by {script}: {hint}")
     if checkpoint.get("format") != CHECKPOINT_FORMAT:
-        fail(
-            f"checkpoint {path} has format {checkpoint.get('format')}; this {script} reads format {CHECKPOINT_FORMAT}"
-        )
+        found = f"checkpoint {path} has format {checkpoint.get('format')}"
+        fail(f"{found}; this {script} reads format {CHECKPOINT_FORMAT}")
     run_dir = f"runs/{checkpoint['run_name']}"
     if os.path.exists(run_dir) and not os.path.samefile(
         os.path.dirname(os.path.abspath(path)), run_dir
     ):
-        fail(
-            f"{run_dir} here is another copy of the checkpoint's run: resume from {run_dir}/checkpoint.pt"
-        )
+        copy = f"{run_dir} here is another copy of the checkpoint's run"
+        fail(f"{copy}: resume from {run_dir}/checkpoint.pt")
     saved = checkpoint["args"]
-    differ = [
-        field
+    changes = [
+        f"{field} {saved.get(field)!r} (this run: {value!r})"
         for field, value in vars(args).items()
         if field not in RESUME_MAY_DIFFER and saved.get(field) != value
     ]
-    if differ:
-        changes = "; ".join(
-            f"{field} {saved.get(field)!r} (this run: {getattr(args, field)!r})" for field in differ
-        )
-        fail(
-            f"checkpoint {path} was made with other flags: {changes}; resume with the original run's flags"
-        )
+    if changes:
+        hint = "resume with the original run's flags"
+        fail(f"checkpoint {path} was made with other flags: {'; '.join(changes)}; {hint}")
     return checkpoint
 
 
@@ -183,37 +160,25 @@ def open_run(args, run_name, resuming, purge_step, device):
         except OSError as error:
             # another run's, or one started in the same second with this name and seed
             if os.path.isdir(run_dir):
-                fail(
-                    f"{run_dir} exists already: pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt"
-                )
-            fail(
-                f"cannot create the run folder {run_dir}: {error.strerror}; start the run from a writable directory"
-            )
+                hint = f"pass another --exp-name or --seed, or --resume {run_dir}/checkpoint.pt"
+                fail(f"{run_dir} exists already: {hint}")
+            fail(f"cannot create the run folder {run_dir}: {error.strerror}; {WRITABLE}")
     if args.track:
         import wandb
 
+        project = dict(project=args.wandb_project_name, entity=args.wandb_entity, name=run_name)
         wandb.init(
-            project=args.wandb_project_name,
-            entity=args.wandb_entity,
-            sync_tensorboard=True,
-            config=vars(args),
-            name=run_name,
-            save_code=True,
-            resume="allow",
+            **project, sync_tensorboard=True, config=vars(args), save_code=True, resume="allow"
         )
     try:
         writer = SummaryWriter(run_dir, purge_step=purge_step)
     except OSError as error:
-        fail(
-            f"cannot write the run folder {run_dir}: {error.strerror}; start the run from a writable directory"
-        )
+        fail(f"cannot write the run folder {run_dir}: {error.strerror}; {WRITABLE}")
     # the script and its flags, a line per start (tools read it)
     with open(f"{run_dir}/command.txt", "a") as file:
         file.write(shlex.join(["python", *sys.argv]) + "\n")
-    settings = {
-        **vars(args),
-        **{f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES},
-    }
+    versions = {f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}
+    settings = vars(args) | versions
     table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     print(f"device: {device}, run: {run_dir}")
@@ -230,10 +195,8 @@ def explain_interruptions(run_dir, checkpoint_frequency, resumed_from=None):
     def hook(kind, error, trace):
         if not issubclass(kind, KeyboardInterrupt):
             return default_hook(kind, error, trace)
-        print(
-            f"interrupted: {what_was_saved(run_dir, checkpoint_frequency, resumed_from)}",
-            file=sys.stderr,
-        )
+        saved = what_was_saved(run_dir, checkpoint_frequency, resumed_from)
+        print(f"interrupted: {saved}", file=sys.stderr)
         wandb = sys.modules.get("wandb")
         # wandb's own hook is replaced: mark the run as stopped
         if wandb is not None and wandb.run is not None:
@@ -262,10 +225,8 @@ def what_was_saved(run_dir, checkpoint_frequency, resumed_from=None):
 
 
 def save_skills(path, kind, settings, args, skills):
-    torch.save(
-        {"kind": kind, "settings": settings, "args": vars(args), "skills": skills.state_dict()},
-        path,
-    )
+    saved = dict(kind=kind, settings=settings, args=vars(args), skills=skills.state_dict())
+    torch.save(saved, path)
     print(f"skills saved to {path} (reuse them with --skill-checkpoint {path})")
 
 
@@ -276,19 +237,17 @@ def load_skills(path, skills, kind, expected):
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
-        fail(
-            f"{path} is not a skills.pt ({type(error).__name__}); a run's checkpoint.pt goes to --resume instead"
-        )
+        hint = "a run's checkpoint.pt goes to --resume instead"
+        fail(f"{path} is not a skills.pt ({type(error).__name__}); {hint}")
     if not isinstance(saved, dict) or "skills" not in saved or "settings" not in saved:
         run = isinstance(saved, dict) and "run_name" in saved
-        holds = (
-            "it is a run's checkpoint.pt, which goes to --resume" if run else "it holds no skills"
-        )
+        holds = "it holds no skills"
+        if run:
+            holds = "it is a run's checkpoint.pt, which goes to --resume"
         fail(f"{path} is not a skills.pt: {holds}")
     if saved.get("kind") != kind:
-        fail(
-            f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills; this script needs {kind} ones"
-        )
+        holds = f"skill checkpoint {path} holds {saved.get('kind', 'unlabelled')} skills"
+        fail(f"{holds}; this script needs {kind} ones")
     for field, value in expected.items():
         if saved["settings"].get(field) != value:
             # the layout itself is a long tuple: name the maze the run asks for

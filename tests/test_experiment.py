@@ -166,3 +166,27 @@ def test_an_interrupted_run_ends_in_one_line_that_resumes_it(case, datasets, tmp
     finally:
         process.kill()
         process.wait()
+
+
+def test_runs_started_at_once_with_one_name_never_share_a_folder(tmp_path):
+    """Four processes open the same run folder at the same moment: exactly one gets it, and the
+    others stop in one line (the folder is created atomically, not checked and then created)."""
+    start = time.time() + 2.0  # every process waits for this moment, then opens the run
+    program = (
+        "import sys, time; from types import SimpleNamespace\n"
+        f"sys.path.insert(0, {str(REPO)!r})\n"
+        "import experiment\n"
+        "args = SimpleNamespace(track=False, checkpoint_frequency=0, resume=None)\n"
+        f"time.sleep(max(0.0, {start} - time.time()))\n"
+        "experiment.open_run(args, 'race', False, None, 'cpu')\n"
+    )
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", program], cwd=tmp_path, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(4)
+    ]
+    results = [(run.wait(timeout=120), run.stderr.read()) for run in runs]
+    assert sorted(code for code, _ in results) == [0, 2, 2, 2], results
+    refused = [err for code, err in results if code == 2]
+    assert all("runs/race exists already" in err and err.count("\n") == 1 for err in refused)
