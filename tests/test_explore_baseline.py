@@ -523,7 +523,7 @@ def test_compiled_runs_are_reproducible(datasets, tmp_path):
     for name in ("first", "second"):
         (tmp_path / name).mkdir()
         result = explore_tiny(datasets, "--compile", "yes", cwd=tmp_path / name)
-        assert "the losses are compiled" in result.stdout
+        assert "the losses compile at the first update" in result.stdout
         scalars = read_scalars(only_run(tmp_path / name))
         runs.append({tag: values for tag, values in scalars.items() if tag not in TIMING_TAGS})
     assert len(runs[0]["losses/qf_loss"]) == 2 and all(
