@@ -1,13 +1,13 @@
-"""The tasks the methods solve: the task table (D4RL-style names and SUPE's goal variants), the envs, the offline
-datasets, the reward and success conventions, and the maze geometry. No learning code and no torch, so it can be used
-alone:
+"""The tasks the methods solve: the task table (D4RL-style names and SUPE's goal variants, OGBench's single-task ids),
+the envs, the offline datasets, the reward and success conventions, and the maze geometry. No learning code and no
+torch, so it can be used alone:
 
     import tasks
     task = tasks.TASKS["antmaze-large-diverse-v2"]
     env = tasks.make_env(task)
     dataset, task = tasks.load_dataset(task, env)  # Minari's download on first use; --dataset-path files too
 
-Docs: docs/reading_guide.md
+Docs: docs/reading_guide.md, docs/ogbench.md
 """
 
 import contextlib
@@ -18,6 +18,8 @@ import os
 import socket
 import sys
 import tempfile
+import urllib.parse
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
@@ -36,11 +38,11 @@ gym.register_envs(gymnasium_robotics)
 @dataclass(frozen=True)
 class Task:
     name: str
-    domain: str  # "antmaze", "pointmaze" or "kitchen"
+    domain: str  # "antmaze", "pointmaze", "kitchen" or one of OGBENCH_DOMAINS
     gym_id: str
     max_episode_steps: int
-    dataset_id: Optional[str] = None  # the default Minari dataset
-    maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
+    dataset_id: Optional[str] = None  # the default Minari dataset (OGBench's for its domains)
+    maze_map: Optional[tuple] = None  # rows of the maze (1: wall), start cell "r" and goal cell "g"
     kitchen_tasks: tuple = ()
     # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
     ant: Optional[str] = None
@@ -115,7 +117,8 @@ def _build_tasks():
 
 
 TASKS = _build_tasks()
-# per-domain settings of the SUPE README commands, shared by every method (an explicit flag always wins)
+# per-domain settings of the SUPE README commands, shared by every method (an explicit flag always wins);
+# OGBench's domains get theirs in the section at the end
 DOMAIN_DEFAULTS = {
     "antmaze": dict(
         offline_relabel_type="min", num_min_qs=1, init_temperature=0.05, rm_learning_starts=10_000
@@ -139,7 +142,10 @@ def fail(message):
 def resolve_task(args):
     """Look up the task and fill the per-domain defaults of the fields left at None."""
     if args.env_id not in TASKS:
-        fail(f"unknown --env {args.env_id!r}; valid names: {', '.join(TASKS)}")
+        names = ", ".join(
+            name for name, task in TASKS.items() if task.domain not in OGBENCH_DOMAINS
+        )
+        fail(f"unknown --env {args.env_id!r}; valid names: {names}; and OGBench's {OGBENCH_NAMES}")
     task = TASKS[args.env_id]
     for field, value in DOMAIN_DEFAULTS[task.domain].items():
         if getattr(args, field, 0) is None:
@@ -240,6 +246,8 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
             terminate_on_tasks_completed=eval_env,
             render_mode=render_mode,
         )
+    elif task.domain in OGBENCH_DOMAINS:
+        env = ogbench_env(task, render_mode)
     elif task.ant == "d4rl":
         env = gym.wrappers.TimeLimit(
             D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps
@@ -272,8 +280,9 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
 
 
 def training_reward(task, reward):
-    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1), kitchen is raw."""
-    return reward if task.domain == "kitchen" else reward - 1.0
+    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1), kitchen is raw, and so
+    is OGBench, whose single-task envs and relabelled data pay -1/0 already (Cube, Scene: minus the subtasks left)."""
+    return reward - 1.0 if task.domain in ("antmaze", "pointmaze") else reward
 
 
 def episode_success(task, info):
@@ -285,6 +294,9 @@ def episode_success(task, info):
 
 def skill_maze(task):
     """The maze layout without start and goal, and the ant: skills transfer across goals, never across mazes or ants."""
+    # OGBench's env without its task: the skills serve all five tasks
+    if task.domain in OGBENCH_DOMAINS:
+        return task.gym_id.split("-singletask")[0]
     if not task.maze_map:
         return task.name
     layout = str(tuple(tuple(int(cell == 1) for cell in row) for row in task.maze_map))
@@ -298,7 +310,8 @@ def episode_seed(*keys):
 
 def maze_cell_of(task, xy):
     """(row, col) of the maze cell holding each xy, in the frame of the task's maze."""
-    if task.ant == "d4rl":  # D4RL's frame: cell (i, j) centred at (4j - 4, 4i - 4)
+    # D4RL's frame, which OGBench's mazes use too: cell (i, j) centred at (4j - 4, 4i - 4)
+    if task.ant == "d4rl" or task.domain in OGBENCH_DOMAINS:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         return np.floor(xy[:, 1] / 4 + 1.5).astype(int), np.floor(xy[:, 0] / 4 + 1.5).astype(int)
     # gymnasium-robotics' frame: centred, y up, rows down
@@ -483,7 +496,9 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
     task on the ant the data was recorded on (`ant`: the one --ant asks for)."""
     if dataset_path is not None and not os.path.exists(dataset_path):
         fail(f"--dataset-path {dataset_path} does not exist")
-    if dataset_path is not None and dataset_path.endswith((".hdf5", ".h5", ".npz")):
+    if task.domain in OGBENCH_DOMAINS:
+        data, source = _ogbench_dataset(task, dataset_id, dataset_path)
+    elif dataset_path is not None and dataset_path.endswith((".hdf5", ".h5", ".npz")):
         data, source = _read_d4rl_file(task, dataset_path), dataset_path
     else:
         dataset_id = dataset_id or task.dataset_id
@@ -558,3 +573,141 @@ def ant_of_the_data(task, xy, source, requested=None):
     if candidates[best].ant == "d4rl" and not requested:
         print(f"{source} lies in D4RL's maze frame: running the D4RL ant (as --ant d4rl would)")
     return candidates[best]
+
+
+# OGBench's single-task domains (docs/ogbench.md): its ids as --env names, its envs, its datasets and its relabelling,
+# all from the ogbench package. The maze domains walk OGBench's mazes (D4RL's medium and large, its own giant, an arena).
+OGBENCH_DOMAINS = ("humanoidmaze", "antsoccer", "cube", "scene")
+OGBENCH_NAMES = (
+    "humanoidmaze-{medium,large,giant}-{navigate,stitch}, antsoccer-{arena,medium}-navigate, "
+    "cube-{single,double,triple}-play and scene-play, each as <name>-singletask[-task{1..5}]-v0"
+)
+GIANT_MAZE = (  # ogbench/locomaze/maze.py, rows top to bottom (1: wall)
+    "1111111111111111", "1010000001100001", "1010110101001101", "1000100100010001",
+    "1011101111110101", "1000100010000101", "1110101001010111", "1000100100010001",
+    "1010101111110101", "1011100010001101", "1000001000100001", "1111111111111111",
+)  # fmt: skip
+# navigation pays -1/0 and ends at the goal like AntMaze; manipulation counts subtasks like Kitchen
+DOMAIN_DEFAULTS["humanoidmaze"] = DOMAIN_DEFAULTS["antsoccer"] = DOMAIN_DEFAULTS["antmaze"]
+DOMAIN_DEFAULTS["cube"] = DOMAIN_DEFAULTS["scene"] = DOMAIN_DEFAULTS["kitchen"]
+
+
+def _ogbench_tasks():
+    walled_room = tuple((1,) * 8 if i in (0, 7) else (1,) + (0,) * 6 + (1,) for i in range(8))
+    mazes = {
+        "medium": maps.MEDIUM_MAZE,
+        "large": maps.LARGE_MAZE,
+        "giant": [[int(cell) for cell in row] for row in GIANT_MAZE],
+        "arena": walled_room,
+    }
+    # OGBench's dataset name (without -v0) -> its env's episode length and the maze its agent walks
+    datasets = {
+        f"humanoidmaze-{maze}-{kind}": (4000 if maze == "giant" else 2000, maze)
+        for maze in ("medium", "large", "giant")
+        for kind in ("navigate", "stitch")
+    }
+    datasets["antsoccer-arena-navigate"] = (1000, "arena")
+    datasets["antsoccer-medium-navigate"] = (1000, "medium")
+    for objects, steps in [("single", 200), ("double", 500), ("triple", 1000)]:
+        datasets[f"cube-{objects}-play"] = (steps, None)
+    # OGBench's 750 steps are no whole number of 4-step skills, which the skill scripts need: 188 skills
+    datasets["scene-play"] = (752, None)
+    tasks = {}
+    for dataset, (steps, maze) in datasets.items():
+        layout = tuple(tuple(row) for row in mazes[maze]) if maze else None
+        env_name = dataset.rsplit("-", 1)[0]  # OGBench's env: the dataset's name without its kind
+        # no suffix: OGBench's default task
+        for suffix in ["", "-task1", "-task2", "-task3", "-task4", "-task5"]:
+            name = f"{dataset}-singletask{suffix}-v0"
+            gym_id = f"{env_name}-singletask{suffix}-v0"
+            tasks[name] = Task(name, dataset.split("-")[0], gym_id, steps, f"{dataset}-v0", layout)
+    return tasks
+
+
+TASKS.update(_ogbench_tasks())
+
+
+def ogbench_env(task, render_mode=None):
+    """OGBench's single-task env, built as ogbench.make_env_and_datasets(name, env_only=True) builds it."""
+    import ogbench
+
+    extra = {"render_mode": render_mode} if render_mode else {}
+    # the manipulation envs build their action space anew at every use, with a warning about its float64 bounds
+    warnings.filterwarnings("ignore", message=".*precision lowered by casting to float32")
+    return ogbench.make_env_and_datasets(
+        task.name, env_only=True, max_episode_steps=task.max_episode_steps, **extra
+    )
+
+
+def _ogbench_dataset(task, dataset_id, dataset_path):
+    """OGBench's loader and single-task relabelling (rewards and masks computed from the stored qpos and button states,
+    as make_env_and_datasets does, with an env of the task's own); the -val.npz file beside it is not read: no method
+    here validates."""
+    import ogbench
+    from ogbench.relabel_utils import relabel_dataset
+
+    path = dataset_path or _ogbench_download(dataset_id or task.dataset_id)
+    if not path.endswith(".npz"):
+        fail(
+            f"--dataset-path {path}: {task.name} reads OGBench's .npz files (as ogbench.download_datasets writes)"
+        )
+    needed = ["observations", "actions", "terminals", "qpos"]
+    needed += ["button_states"] if task.domain == "scene" else []
+    try:
+        with np.load(path) as file:
+            found = sorted(file.files)
+    except Exception as error:
+        fail(f"cannot read dataset file {path}: {error}")
+    missing = [key for key in needed if key not in found]
+    if missing:
+        fail(
+            f"dataset file {path} lacks {missing}, which OGBench computes {task.name}'s rewards from (found {found})"
+        )
+    relabel_env = ogbench_env(task)
+    # the maze envs' reset, which sets the goal, draws from numpy's global generator: leave it as it was
+    numpy_state = np.random.get_state()
+    try:
+        data = ogbench.load_dataset(path, add_info=True)
+        relabel_dataset(task.gym_id, relabel_env, data)
+    except Exception as error:
+        fail(f"cannot read OGBench dataset file {path} for {task.name}: {error}")
+    np.random.set_state(numpy_state)
+    # OGBench's masks are 0 where the task is done: a true terminal; its terminals mark the trajectories' last steps
+    return dict(
+        observations=data["observations"],
+        actions=data["actions"],
+        rewards=data["rewards"],
+        terminals=data["masks"] == 0,
+        next_observations=data["next_observations"],
+        episode_ends=data["terminals"] == 1,
+    ), path
+
+
+def _ogbench_download(dataset_id):
+    """The path of OGBench's dataset file in its default folder, downloaded by OGBench's downloader on first use."""
+    from ogbench.utils import DATASET_URL, DEFAULT_DATASET_DIR, download_datasets
+
+    folder = os.path.expanduser(DEFAULT_DATASET_DIR)
+    path = os.path.join(folder, f"{dataset_id}.npz")
+    if os.path.exists(path):
+        return path
+    how_to = (
+        f"download it on a machine with internet (python -c \"import ogbench; ogbench.download_datasets(['{dataset_id}'])\") "
+        f"and copy {dataset_id}.npz into {folder}, or pass --dataset-path /path/to/{dataset_id}.npz"
+    )
+    host = urllib.parse.urlparse(DATASET_URL).hostname
+    try:  # fail fast, and before the downloader creates anything
+        socket.create_connection((host, 443), timeout=5).close()
+    except OSError:
+        fail(
+            f"OGBench dataset {dataset_id} is not in {folder} and {host} cannot be reached; {how_to}"
+        )
+    print(f"downloading {dataset_id} into {folder} (first use only)")
+    try:
+        download_datasets([dataset_id], folder)
+    except Exception as error:
+        for leftover in (f"{path}.tmp", path.replace(".npz", "-val.npz.tmp")):
+            if os.path.exists(leftover):
+                os.remove(leftover)
+        fail(f"downloading OGBench dataset {dataset_id} failed ({error}); {how_to}")
+    return path

@@ -274,7 +274,10 @@ def test_unreadable_and_truncated_files_are_named(datasets, tmp_path):
 
 
 def test_every_task_builds_and_the_task_module_needs_no_torch():
+    # OGBench's 72 names build 9 envs, each built once in tests/test_ogbench_tasks.py
     for name, task in tasks.TASKS.items():
+        if task.domain in tasks.OGBENCH_DOMAINS:
+            continue
         env = tasks.make_env(task)
         obs, _ = env.reset(seed=0)
         assert obs.shape == env.observation_space.shape and obs.dtype == np.float32, name

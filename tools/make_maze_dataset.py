@@ -349,7 +349,7 @@ def quality_summary(quality):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     gym.register_envs(gymnasium_robotics)
-    mazes = [name for name, task in TASKS.items() if task.maze_map is not None]
+    mazes = [name for name, task in TASKS.items() if task.domain in ("antmaze", "pointmaze")]
     if args.env not in mazes:
         fail(f"--env {args.env!r} is not a maze task; valid: {', '.join(mazes)}")
     for flag, value, low in [("--num-steps", args.num_steps, 1), ("--episode-length", args.episode_length, 1),
