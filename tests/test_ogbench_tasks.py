@@ -213,10 +213,10 @@ def test_the_data_reads_and_relabels_as_ogbench_s_loader(ogbench_files, domain):
 def test_the_rewards_are_the_task_s_and_agree_with_the_online_env(ogbench_files):
     task = tasks.TASKS[RUN_TASKS["humanoidmaze"]]
     path, env = str(ogbench_files["humanoidmaze"]), tasks.make_env(task)
-    numpy_state = np.random.get_state()[1].copy()
+    _, key, position, *_ = np.random.get_state()
     data, _ = tasks.load_dataset(task, env, dataset_path=path)
     # loading leaves numpy's global generator, which the scripts seed, where it was
-    np.testing.assert_array_equal(np.random.get_state()[1], numpy_state)
+    assert (np.random.get_state()[1] == key).all() and np.random.get_state()[2] == position
     # steps 20-29 of the first trajectory start on task 2's goal: reward 0 and a terminal there, -1 elsewhere
     at_goal = np.zeros(len(data.rewards), dtype=bool)
     at_goal[20:30] = True
