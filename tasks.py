@@ -703,11 +703,15 @@ def _ogbench_download(dataset_id):
             f"OGBench dataset {dataset_id} is not in {folder} and {host} cannot be reached; {how_to}"
         )
     print(f"downloading {dataset_id} into {folder} (first use only)")
+    new_folders = [d for d in (os.path.dirname(folder), folder) if not os.path.isdir(d)]
     try:
         download_datasets([dataset_id], folder)
-    except Exception as error:
+    except Exception as error:  # a failed download leaves nothing behind
         for leftover in (f"{path}.tmp", path.replace(".npz", "-val.npz.tmp")):
             if os.path.exists(leftover):
                 os.remove(leftover)
+        for new_folder in reversed(new_folders):
+            if not os.listdir(new_folder):
+                os.rmdir(new_folder)
         fail(f"downloading OGBench dataset {dataset_id} failed ({error}); {how_to}")
     return path

@@ -243,6 +243,23 @@ def test_the_default_task_is_ogbench_s(ogbench_files):
     )
 
 
+def test_a_failed_download_leaves_nothing(tmp_path, monkeypatch, capsys):
+    # past the reachability check, OGBench's downloader itself fails here (no name resolution): its folder goes too
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setattr(
+        tasks.socket,
+        "create_connection",
+        lambda *args, **kwargs: types.SimpleNamespace(close=print),
+    )
+    with pytest.raises(SystemExit) as stop:
+        tasks.load_dataset(tasks.TASKS["scene-play-singletask-task1-v0"], None)
+    error = capsys.readouterr().err
+    assert stop.value.code == 2 and "downloading OGBench dataset scene-play-v0 failed" in error
+    assert (
+        "ogbench.download_datasets(['scene-play-v0'])" in error and list(tmp_path.iterdir()) == []
+    )
+
+
 @pytest.mark.parametrize("domain", RUN_TASKS)
 def test_resolved_defaults(domain):
     args = types.SimpleNamespace(env_id=RUN_TASKS[domain], ant=None, offline_relabel_type=None, num_min_qs=None,
