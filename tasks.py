@@ -628,7 +628,7 @@ TASKS.update(_ogbench_tasks())
 
 
 def ogbench_env(task, render_mode=None):
-    """OGBench's single-task env, built as ogbench.make_env_and_datasets(name, env_only=True) builds it."""
+    """OGBench's single-task env from ogbench.make_env_and_datasets(name, env_only=True), with the task's time limit."""
     import ogbench
 
     extra = {"render_mode": render_mode} if render_mode else {}
