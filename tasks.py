@@ -37,13 +37,35 @@ gym.register_envs(gymnasium_robotics)
 class Task:
     name: str
     domain: str  # "antmaze", "pointmaze" or "kitchen"
-    gym_id: str
+    gym_id: Optional[str]  # None: no gymnasium-robotics env, the D4RL ant only (AntMaze ultra)
     max_episode_steps: int
     dataset_id: Optional[str] = None  # the default Minari dataset
     maze_map: Optional[tuple] = None  # rows of the maze, start cell "r" and goal cell "g"
     kitchen_tasks: tuple = ()
     # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
     ant: Optional[str] = None
+    # the D4RL ant: the goal is drawn once per env, as in D4RL's v0 envs (ultra), not at every reset (v2)
+    goal_per_env: bool = False
+
+
+# TAP's 12 x 16 maze, as ULTRA_MAZE_TEST in SUPE's d4rl fork (wilcoxsonm21/d4rl maze_env.py) without "r" and "g"
+ULTRA_MAZE = tuple(
+    tuple(int(cell) for cell in row)
+    for row in (
+        "1111111111111111",
+        "1000000010000001",
+        "1011101010110101",
+        "1011101000010101",
+        "1000101101110101",
+        "1010001000000001",
+        "1000100010111011",
+        "1010111010001011",
+        "1000000010100001",
+        "1101101000111101",
+        "1101001010000001",
+        "1111111111111111",
+    )
+)
 
 
 def _with_start_and_goal(layout, goal_cell):
@@ -89,6 +111,15 @@ def _build_tasks():
             gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
             tasks[task_id] = Task(
                 task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map
+            )
+    # ultra (TAP's antmaze-ultra-{diverse,play}-v0, SUPE's -2/-3/-4): D4RL's ant only, 2,000-step episodes, the data
+    # made here by tools/make_maze_dataset.py by default (or TAP's .hdf5 files through --dataset-path)
+    for suffix, cell in {"": (10, 14), "-2": (1, 14), "-3": (8, 1), "-4": (8, 7)}.items():
+        for name in ("ultra-diverse", "ultra-play"):
+            task_id, dataset_id = f"antmaze-{name}-v0{suffix}", f"local/antmaze/{name}-d4rl-ant-v0"
+            maze_map = _with_start_and_goal(ULTRA_MAZE, cell)
+            tasks[task_id] = Task(
+                task_id, "antmaze", None, 2000, dataset_id, maze_map, ant="d4rl", goal_per_env=True
             )
     # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
     corridor, short_corridor = (
@@ -146,6 +177,10 @@ def resolve_task(args):
             setattr(args, field, value)
     if args.ant is not None and task.domain != "antmaze":
         fail(f"--ant {args.ant} applies to antmaze tasks only, not to {task.name}")
+    if args.ant == "gymnasium" and task.gym_id is None:
+        fail(
+            f"--ant gymnasium: {task.name} runs on the D4RL ant only (--ant d4rl, or leave --ant out)"
+        )
     return dataclasses.replace(task, ant=args.ant) if args.ant else task
 
 
@@ -166,12 +201,13 @@ class D4RLAntMaze(MujocoEnv):
     """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame. Its physics is OGBench's ant.xml, the
     D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1, 1], 5 substeps: dt 0.1); cell (i, j) is
     centred at (4j - 4, 4i - 4), so the start cell (1, 1) is the origin. As D4RL's eval env: observation qpos ++ qvel
-    (29), reward 1 within 0.5 m of the goal, which ends the episode (unless `continuing`), the goal redrawn at every
-    reset as the "g" cell's centre plus U(0, 1) + U(0, 0.5) per coordinate, the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
+    (29), reward 1 within 0.5 m of the goal, which ends the episode (unless `continuing`), the goal the "g" cell's
+    centre plus U(0, 1) + U(0, 0.5) per coordinate, redrawn at every reset as in D4RL's v2 envs, or with
+    `goal_per_env` drawn once as in its v0 envs (ultra); the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
 
-    def __init__(self, maze_map, continuing=False, render_mode=None):
+    def __init__(self, maze_map, continuing=False, goal_per_env=False, render_mode=None):
         import xml.etree.ElementTree as ElementTree
 
         ogbench_assets = os.path.join(
@@ -197,7 +233,14 @@ class D4RLAntMaze(MujocoEnv):
             cells.get("g"),
             continuing,
         )
-        self.goal = self.goal_cell_xy
+        self.goal, self.goal_per_env = self.goal_cell_xy, goal_per_env
+        if goal_per_env and self.goal_cell_xy is not None:
+            # D4RL's v0 envs draw it in the constructor from numpy's global generator, which the scripts seed before
+            # they build their envs: the training and the evaluation env each keep a goal of their own, a seed
+            # repeats them, and a resumed run rebuilds the same ones
+            self.goal = (
+                self.goal_cell_xy + np.random.uniform(0, 1, 2) + np.random.uniform(0, 0.5, 2)
+            )
         space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
         # MuJoCo reads the file once, to compile the model
         with tempfile.TemporaryDirectory() as folder:
@@ -217,7 +260,7 @@ class D4RLAntMaze(MujocoEnv):
         qpos = self.init_qpos + self.np_random.uniform(-0.1, 0.1, self.model.nq)
         qpos[:2] += self.start_xy
         self.set_state(qpos, self.init_qvel + 0.1 * self.np_random.standard_normal(self.model.nv))
-        if self.goal_cell_xy is not None:
+        if self.goal_cell_xy is not None and not self.goal_per_env:
             self.goal = (
                 self.goal_cell_xy
                 + self.np_random.uniform(0, 1, 2)
@@ -242,7 +285,8 @@ def make_env(task, eval_env=False, video_folder=None, episodes_per_video=1):
         )
     elif task.ant == "d4rl":
         env = gym.wrappers.TimeLimit(
-            D4RLAntMaze(task.maze_map, render_mode=render_mode), task.max_episode_steps
+            D4RLAntMaze(task.maze_map, goal_per_env=task.goal_per_env, render_mode=render_mode),
+            task.max_episode_steps,
         )
     else:
         # 27-dim ant state
@@ -527,8 +571,8 @@ def ant_of_the_data(task, xy, source, requested=None):
     """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
     frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
     candidates = [task]
-    # the other ant too: picked when --ant is not given, else named in the refusal
-    if task.domain == "antmaze":
+    # the other ant too (where the task has one): picked when --ant is not given, else named in the refusal
+    if task.domain == "antmaze" and task.gym_id is not None:
         candidates.append(
             dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl")
         )

@@ -1,13 +1,17 @@
 """The D4RL ant (the paper's AntMaze): its physics read back from the compiled model, D4RL's observation layout, maze
-frame, goal and success radius, and D4RL-frame data (D4RL .hdf5, OGBench .npz) that picks this ant by itself."""
+frame, goal and success radius, and D4RL-frame data (D4RL .hdf5, OGBench .npz) that picks this ant by itself; AntMaze
+ultra (TAP's maze, SUPE's goals) with TAP's .hdf5 layout and the data made here."""
 
 import dataclasses
+import os
+import subprocess
 
+import gymnasium as gym
 import h5py
 import mujoco
 import numpy as np
 import pytest
-from conftest import only_run, read_scalars, run_script
+from conftest import REPO, import_script, only_run, read_scalars, run_script
 
 import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
@@ -210,3 +214,224 @@ def test_skills_made_on_the_d4rl_ant_stay_with_it(tmp_path):
     accepted = run_script("online_traj_skill.py", "--env", "antmaze-tiny-v0", "--skill-checkpoint", skills, "--ant", "d4rl",
                           *tiny, cwd=tmp_path / "same")  # fmt: skip
     assert "pretraining skipped" in accepted.stdout
+
+
+# AntMaze ultra: TAP's 12 x 16 maze (SUPE's wilcoxsonm21/d4rl ULTRA_MAZE_TEST*), on the D4RL ant only
+ULTRA_ROWS = ("1111111111111111", "1000000010000001", "1011101010110101", "1011101000010101",
+              "1000101101110101", "1010001000000001", "1000100010111011", "1010111010001011",
+              "1000000010100001", "1101101000111101", "1101001010000001", "1111111111111111")  # fmt: skip
+ULTRA_GOALS = {"": (10, 14), "-2": (1, 14), "-3": (8, 1), "-4": (8, 7)}
+
+
+def ultra_tasks():
+    return [
+        (tasks.TASKS[f"antmaze-ultra-{data}-v0{suffix}"], cell, data)
+        for suffix, cell in ULTRA_GOALS.items()
+        for data in ("diverse", "play")
+    ]
+
+
+def test_the_ultra_tasks_are_taps_maze_with_supes_start_and_goals_where_d4rl_puts_them():
+    walls = {
+        (4 * j - 4, 4 * i - 4)
+        for i, row in enumerate(ULTRA_ROWS)
+        for j, c in enumerate(row)
+        if c == "1"
+    }
+    assert len(walls) == 12 * 16 - 89  # 89 free cells
+    for task, goal_cell, data in ultra_tasks():
+        assert task.ant == "d4rl" and task.max_episode_steps == 2000, task.name
+        assert [[int(cell == 1) for cell in row] for row in task.maze_map] == [
+            [int(c) for c in row] for row in ULTRA_ROWS
+        ]
+        assert task.maze_map[1][1] == "r" and task.maze_map[goal_cell[0]][goal_cell[1]] == "g"
+        assert task.dataset_id == f"local/antmaze/ultra-{data}-d4rl-ant-v0"
+        env = tasks.make_env(task)
+        assert env.observation_space.shape == (29,) and env.action_space.shape == (8,)
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (29,) and np.abs(obs[:2]).max() <= 0.1  # cell (1, 1) is D4RL's origin
+        model = env.unwrapped.model
+        blocks = {tuple(np.round(model.geom_pos[i][:2]).astype(int)) for i in range(model.ngeom)
+                  if model.geom_size[i][2] == 1}  # fmt: skip
+        assert blocks == walls
+        # the goal: the centre of the goal cell, (4j - 4, 4i - 4), plus U(0, 1) + U(0, 0.5) per coordinate
+        offset = env.unwrapped.goal - np.array([4 * goal_cell[1] - 4, 4 * goal_cell[0] - 4])
+        assert (offset >= 0).all() and (offset <= 1.5).all(), (task.name, env.unwrapped.goal)
+    env = tasks.make_env(tasks.TASKS["antmaze-ultra-diverse-v0"])
+    env.reset(seed=0)
+    # truncated at step 2000, not at the other mazes' 1000
+    ends = [env.step(np.zeros(8))[3] for _ in range(2000)]
+    assert ends.index(True) == 1999
+
+
+def test_the_ultra_goal_is_drawn_once_per_env_and_the_v2_mazes_still_redraw_it_at_every_reset():
+    task, centre = tasks.TASKS["antmaze-ultra-diverse-v0-3"], np.array([0.0, 28.0])  # cell (8, 1)
+    np.random.seed(7)  # as D4RL's v0 envs: drawn in the constructor, from numpy's global generator
+    expected = [
+        centre + np.random.uniform(0, 1, 2) + np.random.uniform(0, 0.5, 2) for _ in range(2)
+    ]
+    np.random.seed(7)
+    train_env, eval_env = tasks.make_env(task), tasks.make_env(task, eval_env=True)
+    for env, goal in zip((train_env, eval_env), expected):
+        for seed in range(3):  # no reset moves it
+            env.reset(seed=seed)
+            np.testing.assert_array_equal(env.unwrapped.goal, goal)
+    assert not np.array_equal(expected[0], expected[1])  # the two envs keep goals of their own
+    # medium (D4RL's v2): redrawn at every reset from the env's own seeded generator, in this order, bit for bit
+    env = tasks.make_env(d4rl_task("antmaze-medium-diverse-v2"))
+    for seed in (3, 4):
+        np.random.seed(seed)  # numpy's global generator plays no part
+        env.reset(seed=3)
+        rng = gym.utils.seeding.np_random(3)[0]
+        rng.uniform(-0.1, 0.1, 15), rng.standard_normal(14)  # the start noise comes first
+        goal = np.array([20.0, 20.0]) + rng.uniform(0, 1, 2) + rng.uniform(0, 0.5, 2)
+        np.testing.assert_array_equal(env.unwrapped.goal, goal)
+
+
+def write_tap_ultra_file(path, episodes=3, steps=80, seed=0):
+    """Random-action episodes of the D4RL ant in the ultra maze, in the layout of TAP's
+    Ant_maze_ultra_noisy_multistart_True_multigoal_True_sparse.hdf5 (TAP's d4rl fork: generate_ant_maze_datasets.py,
+    then relabel_antmaze_rewards.py): observations, actions, rewards and terminals as float32 (relabelled: 1 within
+    0.5 m of the eval goal at the next state), timeouts as bool at each episode's last step, infos/goal, infos/qpos,
+    infos/qvel, all gzip-compressed. Starts anywhere in the free cells (multistart), one of them at the goal."""
+    task = tasks.TASKS["antmaze-ultra-diverse-v0"]
+    env, rng = tasks.make_env(task), np.random.default_rng(seed)
+    env.action_space.seed(seed)
+    unwrapped = env.unwrapped
+    free = [
+        (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
+    ]
+    target = np.array([52.5, 36.5])
+    columns = {
+        key: []
+        for key in ("observations", "actions", "timeouts", "infos/goal", "infos/qpos", "infos/qvel")
+    }
+    for episode in range(episodes):
+        env.reset(seed=seed + episode)
+        i, j = free[rng.integers(len(free))]
+        qpos = unwrapped.data.qpos.copy()
+        qpos[:2] = target if episode == 0 else (4 * j - 4, 4 * i - 4) + rng.uniform(0, 1, 2)
+        unwrapped.set_state(qpos, unwrapped.data.qvel)
+        for t in range(steps):
+            data = unwrapped.data
+            columns["observations"].append(np.concatenate([data.qpos, data.qvel]))
+            (
+                columns["infos/qpos"].append(data.qpos.copy()),
+                columns["infos/qvel"].append(data.qvel.copy()),
+            )
+            (
+                columns["actions"].append(env.action_space.sample()),
+                columns["infos/goal"].append(target),
+            )
+            columns["timeouts"].append(t == steps - 1)
+            unwrapped.do_simulation(
+                columns["actions"][-1], unwrapped.frame_skip
+            )  # never ends at the goal
+    observations = np.array(columns["observations"], dtype=np.float32)
+    reached = (np.linalg.norm(observations[1:, :2] - target, axis=1) <= 0.5).astype(np.float32)
+    columns["rewards"] = columns["terminals"] = np.concatenate([reached, [0.0]]).astype(np.float32)
+    with h5py.File(path, "w") as file:
+        for key, values in columns.items():
+            dtype = bool if key == "timeouts" else np.float32
+            file.create_dataset(key, data=np.array(values, dtype=dtype), compression="gzip")
+    return {key: np.array(values) for key, values in columns.items()}
+
+
+def test_taps_ultra_file_loads_on_the_d4rl_ant(tmp_path, capsys):
+    columns = write_tap_ultra_file(tmp_path / "ultra.hdf5")
+    with h5py.File(
+        tmp_path / "ultra.hdf5"
+    ) as file:  # the layout of TAP's file, a group of infos included
+        assert set(file) == {"observations", "actions", "rewards", "terminals", "timeouts", "infos"}
+    task = tasks.TASKS["antmaze-ultra-diverse-v0"]
+    data, data_task = tasks.load_dataset(
+        task, tasks.make_env(task), dataset_path=str(tmp_path / "ultra.hdf5")
+    )
+    assert data_task == task and "lies in D4RL's maze frame" in capsys.readouterr().out
+    # d4rl.qlearning_dataset: o_t paired with o_t+1 within an episode, the timeout steps dropped
+    keep = ~columns["timeouts"]
+    keep[-1] = False
+    np.testing.assert_array_equal(
+        data.observations, columns["observations"][keep].astype(np.float32)
+    )
+    np.testing.assert_array_equal(
+        data.next_observations, columns["observations"][1:][keep[:-1]].astype(np.float32)
+    )
+    np.testing.assert_array_equal(data.actions, columns["actions"][keep].astype(np.float32))
+    assert data.observations.shape == (3 * 79, 29) and np.flatnonzero(
+        data.episode_ends
+    ).tolist() == [78, 157, 236]
+    assert (
+        data.rewards.sum() > 0 and (data.terminals == (data.rewards == 1)).all()
+    )  # the episode at the goal
+    rows, cols = tasks.maze_cell_of(task, data.observations[:, :2])
+    assert all(task.maze_map[r][c] != 1 for r, c in zip(rows, cols))
+    assert len(set(zip(rows, cols))) >= 3  # multistart: the episodes lie in different cells
+
+
+def test_ultra_runs_from_taps_file_and_refuses_what_it_cannot_run(tmp_path):
+    write_tap_ultra_file(tmp_path / "ultra.hdf5")
+    tiny = ["--total-timesteps", 200, "--learning-starts", 100, "--batch-size", 16, "--hidden-dim", 16, "--utd-ratio", 1,
+            "--num-qs", 2, "--eval-frequency", 200, "--eval-episodes", 1]  # fmt: skip
+    ran = run_script("explore_baseline.py", "--env", "antmaze-ultra-diverse-v0-4", "--dataset-path", tmp_path / "ultra.hdf5",
+                     *tiny, cwd=tmp_path / "ran")  # fmt: skip
+    assert "offline data: 237 transitions, 3 episodes" in ran.stdout
+    scalars = read_scalars(only_run(tmp_path / "ran"))
+    assert "losses/qf_loss" in scalars and "eval/success_rate" in scalars
+    refused = run_script("explore_baseline.py", "--env", "antmaze-ultra-diverse-v0", "--ant", "gymnasium", "--dataset-path",
+                         tmp_path / "ultra.hdf5", *tiny, cwd=tmp_path / "refused", check=False)  # fmt: skip
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        "error: --ant gymnasium: antmaze-ultra-diverse-v0 runs on the D4RL ant only (--ant d4rl, or leave --ant out)"
+    ]
+    assert not (tmp_path / "refused" / "runs").exists()
+
+
+def test_ultra_data_from_another_maze_or_of_another_size_is_refused_in_one_line(tmp_path, capsys):
+    columns = write_tap_ultra_file(tmp_path / "ultra.hdf5", episodes=2, steps=20)
+    task = tasks.TASKS["antmaze-ultra-diverse-v0"]
+    with pytest.raises(SystemExit):  # no other ant to offer: the data is simply not in this maze
+        tasks.ant_of_the_data(task, columns["observations"][:, :2] + 100, "data")
+    assert (
+        "lie in the free cells of antmaze-ultra-diverse-v0: the data belongs to another maze"
+        in capsys.readouterr().err
+    )
+    with h5py.File(tmp_path / "body.hdf5", "w") as file:  # 27 dims: the ant's body without its xy
+        for key in ("actions", "rewards", "terminals", "timeouts"):
+            file.create_dataset(key, data=columns[key])
+        file.create_dataset("observations", data=columns["observations"][:, 2:])
+    with pytest.raises(SystemExit):
+        tasks.load_dataset(task, tasks.make_env(task), dataset_path=str(tmp_path / "body.hdf5"))
+    error = capsys.readouterr().err
+    assert "has observation size 27" in error and "antmaze-ultra-diverse-v0 has 29" in error
+    assert len(error.strip().splitlines()) == 1
+
+
+def test_the_generator_makes_ultra_data_that_the_ultra_tasks_load_by_default(tmp_path, monkeypatch):
+    import minari
+    import torch
+
+    trainer = import_script("tools/train_ant_expert")
+    torch.manual_seed(0)
+    expert = tmp_path / "actor.pt"
+    trainer.save_actor(expert, trainer.Actor(29, 8, 16), trainer.Args(hidden_dim=16), 29, 8, 0)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    result = run_script("tools/make_maze_dataset.py", "--env", "antmaze-ultra-diverse-v0", "--num-steps", 300,
+                        "--episode-length", 100, "--expert", expert, cwd=tmp_path)  # fmt: skip
+    assert "wrote local/antmaze/ultra-diverse-d4rl-ant-v0: 3 episodes, 300 steps" in result.stdout
+    assert "/89 free cells visited" in result.stdout
+    task = tasks.TASKS["antmaze-ultra-diverse-v0-2"]  # every goal variant reads the same data
+    data, data_task = tasks.load_dataset(task, tasks.make_env(task))
+    assert data_task == task and data.observations.shape == (300, 29)
+    assert np.flatnonzero(data.episode_ends).tolist() == [99, 199, 299]
+    starts = data.observations[[0, 100, 200], :2]
+    assert len(set(zip(*tasks.maze_cell_of(task, starts)))) > 1  # starts in random free cells
+    goals = np.concatenate(
+        [e.infos["goal"] for e in minari.load_dataset(task.dataset_id).iterate_episodes()]
+    )
+    rows, cols = tasks.maze_cell_of(task, goals)
+    assert all(task.maze_map[r][c] != 1 for r, c in zip(rows, cols))
+    refused = subprocess.run(["bash", str(REPO / "benchmark/ant_data.sh")], capture_output=True, text=True,
+                             env={**os.environ, "MAZE": "huge"})  # fmt: skip
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        "error: MAZE=huge is not a maze with AntMaze data; valid: medium, large, ultra"
+    ]

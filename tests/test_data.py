@@ -27,6 +27,10 @@ def test_task_table_has_every_documented_name():
     for maze in ("medium-play", "medium-diverse", "large-play", "large-diverse"):
         for suffix in ("-2", "-3", "-4"):
             assert f"antmaze-{maze}-v2{suffix}" in tasks.TASKS
+    # TAP's ultra maze has only v0 names (tests/test_d4rl_ant.py checks its maze, start and goals)
+    for maze in ("ultra-play", "ultra-diverse"):
+        for suffix in ("", "-2", "-3", "-4"):
+            assert f"antmaze-{maze}-v0{suffix}" in tasks.TASKS
     for name in (
         "kitchen-complete-v0",
         "kitchen-partial-v0",
@@ -218,6 +222,7 @@ def test_unknown_env_lists_valid_names(tmp_path):
     assert (
         "unknown --env 'antmaze-huge-v9'" in result.stderr
         and "antmaze-large-diverse-v2-3" in result.stderr
+        and "antmaze-ultra-play-v0-4" in result.stderr
     )
     assert len(result.stderr.strip().splitlines()) == 1
 

@@ -4,16 +4,18 @@
     python tools/check_ant_expert.py --expert assets/ant_expert.pt --out docs/benchmarks/ant_expert.md
 
 Walking: 1000-step episodes of the free D4RL ant with a new random direction every 100 steps (the training task).
-Mazes: exactly the episodes tools/make_maze_dataset.py collects (diverse goals): 1000 steps of the D4RL ant from a
-random free cell, BFS waypoints to a random goal, a new goal each time the ant comes within 0.5 m of one. The data made with
-this expert should have under 10 % of episodes ending fallen or flipped, and reach the first goal in at least 80 % of
-medium-maze episodes, at the dataset's noise (0.2).
+Mazes (`--mazes`: D4RL's medium and large, TAP's ultra): exactly the episodes tools/make_maze_dataset.py collects
+(diverse goals): 1000 steps of the D4RL ant from a random free cell, BFS waypoints to a random goal, a new goal each
+time the ant comes within 0.5 m of one. The data made with this expert should have under 10 % of episodes ending fallen
+or flipped, and reach the first goal in at least 80 % of medium-maze episodes, at the dataset's noise (0.2).
 """
 
 import os
+import platform
 import sys
+import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import torch
 import tyro
@@ -33,6 +35,8 @@ class Args:
     """std of the Gaussian action noise of the noisy rows (the AntMaze datasets' level)"""
     seed: int = 0
     """seed of the episodes and the noise"""
+    mazes: tuple[Literal["medium", "large", "ultra"], ...] = ("medium", "large", "ultra")
+    """the mazes of the maze rows (ultra: TAP's 12 x 16 maze, 89 free cells)"""
     out: Optional[str] = None
     """write the table as markdown here (with the command that made it)"""
 
@@ -54,12 +58,25 @@ def maze_quality(env_name, args, noise):
     return generator.collect_ant(settings, generator.TASKS[env_name], progress=False)[2]
 
 
+def cpu_model():
+    """The CPU as `lscpu | grep 'Model name'` names it, for the table's header."""
+    try:
+        with open("/proc/cpuinfo") as file:
+            names = [
+                line.split(":", 1)[1].strip() for line in file if line.startswith("model name")
+            ]
+    except OSError:
+        names = []
+    return names[0] if names else platform.processor() or platform.machine()
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
     if args.episodes < 1 or not args.noise >= 0:
         generator.fail("--episodes must be >= 1 and --noise >= 0")
     torch.set_num_threads(1)
-    controller = generator.AntController(args.expert)
+    # CPU time, not wall time: on a shared machine it is what one free core would take
+    controller, start = generator.AntController(args.expert), time.process_time()
     lines = ["| check | noise | result |", "|-|-|-|"]
     for noise in (0.0, args.noise):
         speed, fallen, flipped = walking(controller.actor, args, noise)
@@ -67,15 +84,17 @@ if __name__ == "__main__":
         lines.append(
             f"| walking along a commanded direction (new every 100 steps) | {noise} | {walked} |"
         )
-        for maze in ("antmaze-medium-diverse-v2", "antmaze-large-diverse-v2"):
-            summary = generator.quality_summary(maze_quality(maze, args, noise))
+        for maze in args.mazes:
+            quality = maze_quality(trainer.diverse_task_name(maze), args, noise)
             lines.append(
-                f"| {maze.split('-')[1]} maze, the data generator's episodes (diverse goals) | {noise} | {summary} |"
+                f"| {maze} maze, the data generator's episodes (diverse goals) | {noise} | "
+                f"{generator.quality_summary(quality)} |"
             )
-        print("\n".join(lines[-3:]), flush=True)
-    table = "\n".join(lines)
+        print("\n".join(lines[-1 - len(args.mazes) :]), flush=True)
+    table, minutes = "\n".join(lines), (time.process_time() - start) / 60
     if args.out:
         command = "python tools/check_ant_expert.py " + " ".join(sys.argv[1:])
+        cost = f"{args.episodes} episodes of 1000 steps per row; {minutes:.1f} CPU min of one thread on {cpu_model()}"
         with open(args.out, "w") as file:
-            file.write(f"`{command}` ({args.episodes} episodes of 1000 steps per row)\n\n{table}\n")
+            file.write(f"`{command}` ({cost})\n\n{table}\n")
         print(f"wrote {args.out}")

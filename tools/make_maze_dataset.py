@@ -14,6 +14,11 @@ the goal in force at each step and infos/success whether it was reached. A quali
     python tools/make_maze_dataset.py --env pointmaze-medium-v2 --dataset-id local/pointmaze/medium-planner-v0
     python tools/make_maze_dataset.py --env antmaze-medium-diverse-v2 --expert assets/ant_expert.pt
     python supe.py --env antmaze-medium-diverse-v2 --dataset-id local/antmaze/medium-diverse-d4rl-ant-v0
+
+TAP's ultra maze (antmaze-ultra-*-v0) works the same way, with 1000-step episodes as the other mazes' data (its eval
+episodes last 2000 steps); the ultra tasks read local/antmaze/ultra-diverse-d4rl-ant-v0 by default:
+
+    python tools/make_maze_dataset.py --env antmaze-ultra-diverse-v0 --expert assets/ant_expert.pt
 """
 
 import os

@@ -72,9 +72,9 @@ class Args:
     """steps between two commanded directions (ignored with --maze, where the waypoints command)"""
     end_when_flipped: bool = False
     """also end an episode (as a failure) when the torso turns upside down (OGBench ends it on the torso's height only)"""
-    maze: Optional[Literal["medium", "large"]] = None
-    """walk inside this D4RL maze, commanded as the data generator commands (towards the next BFS waypoint to a random
-    goal cell) instead of a random direction every --direction-interval steps"""
+    maze: Optional[Literal["medium", "large", "ultra"]] = None
+    """walk inside this D4RL maze (or TAP's ultra), commanded as the data generator commands (towards the next BFS
+    waypoint to a random goal cell) instead of a random direction every --direction-interval steps"""
     init_from: Optional[str] = None
     """start the networks and the temperature from this training's checkpoint.pt (a fine-tune: the replay buffer and the
     optimiser start empty, and the first --learning-starts steps act with the loaded policy, not at random)"""
@@ -225,6 +225,11 @@ class MazeDirectionalAnt(gym.Wrapper):
         return self.command(), reward, terminated, truncated, info
 
 
+def diverse_task_name(maze):
+    """The task table's diverse task of a maze: medium and large are D4RL's v2 names, ultra TAP's v0."""
+    return f"antmaze-{maze}-diverse-{'v0' if maze == 'ultra' else 'v2'}"
+
+
 def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, maze=None):
     if maze is not None:
         tools = Path(__file__).resolve().parent
@@ -234,7 +239,7 @@ def make_ant(episode_length, direction_interval, seed, end_when_flipped=False, m
                 sys.path.insert(0, folder)
         from tasks import TASKS, D4RLAntMaze
 
-        maze_map = TASKS[f"antmaze-{maze}-diverse-v2"].maze_map
+        maze_map = TASKS[diverse_task_name(maze)].maze_map
         layout = [[1 if cell == 1 else 0 for cell in row] for row in maze_map]
         env = gym.wrappers.TimeLimit(D4RLAntMaze(layout, continuing=True), episode_length)
         return MazeDirectionalAnt(env, maze_map, seed, end_when_flipped)
