@@ -159,9 +159,13 @@ def test_the_expert_check_reports_the_generators_own_episodes(tmp_path):
     run_script(
         "tools/check_ant_expert.py", "--expert", expert, "--episodes", 1, "--out", out, cwd=tmp_path
     )
-    rows = out.read_text().splitlines()[4:]
-    assert [row.split(" | ")[1] for row in rows] == ["0.0"] * 3 + ["0.2"] * 3
+    header, _, _, _, *rows = out.read_text().splitlines()
+    assert "1 episodes of 1000 steps per row" in header and "CPU min of one thread on" in header
+    assert [row.split(" | ")[1] for row in rows] == ["0.0"] * 4 + ["0.2"] * 4
+    # walking, then the medium, large and ultra mazes (89 free cells) at each noise
+    assert [row.split(" ")[1] for row in rows] == ["walking", "medium", "large", "ultra"] * 2
     assert all("free cells visited" in row and "flipped" in row for row in rows if "maze" in row)
+    assert all("/89 free cells visited" in row for row in rows if "ultra maze" in row)
 
 
 def test_the_maze_task_commands_the_generators_waypoints_and_fine_tunes_a_checkpoint(tmp_path):

@@ -389,12 +389,20 @@ def test_ultra_runs_from_taps_file_and_refuses_what_it_cannot_run(tmp_path):
 def test_ultra_data_from_another_maze_or_of_another_size_is_refused_in_one_line(tmp_path, capsys):
     columns = write_tap_ultra_file(tmp_path / "ultra.hdf5", episodes=2, steps=20)
     task = tasks.TASKS["antmaze-ultra-diverse-v0"]
-    with pytest.raises(SystemExit):  # no other ant to offer: the data is simply not in this maze
+    with pytest.raises(SystemExit):
         tasks.ant_of_the_data(task, columns["observations"][:, :2] + 100, "data")
     assert (
         "lie in the free cells of antmaze-ultra-diverse-v0: the data belongs to another maze"
         in capsys.readouterr().err
     )
+    # the free cells' centres in gymnasium-robotics' frame: no other ant to offer, the data is not in this maze
+    free = [
+        (i, j) for i, row in enumerate(task.maze_map) for j, cell in enumerate(row) if cell != 1
+    ]
+    gymnasium_frame = np.array([(4 * j + 2 - 32, 22 - 4 * i) for i, j in free], dtype=float)
+    with pytest.raises(SystemExit):
+        tasks.ant_of_the_data(task, gymnasium_frame, "data")
+    assert "the data belongs to another maze" in capsys.readouterr().err
     with h5py.File(tmp_path / "body.hdf5", "w") as file:  # 27 dims: the ant's body without its xy
         for key in ("actions", "rewards", "terminals", "timeouts"):
             file.create_dataset(key, data=columns[key])
