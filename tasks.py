@@ -1,6 +1,6 @@
-"""The tasks the methods solve: the task table (D4RL-style names and SUPE's goal variants, OGBench's single-task ids),
-the envs, the offline datasets, the reward and success conventions, and the maze geometry. No learning code and no
-torch, so it can be used alone:
+"""The tasks the methods solve: the task table (D4RL-style names and SUPE's goal variants, OGBench's
+single-task ids), the envs, the offline datasets, the reward and success conventions, and the maze
+geometry. No learning code and no torch, so it can be used alone:
 
     import tasks
     task = tasks.TASKS["antmaze-large-diverse-v2"]
@@ -46,11 +46,11 @@ class Task:
     kitchen_tasks: tuple = ()
     # antmaze: "gymnasium" (gymnasium-robotics' ant, Minari's data) or "d4rl" (the paper's)
     ant: Optional[str] = None
-    # the D4RL ant: the goal is drawn once per env, as in D4RL's v0 envs (ultra), not at every reset (v2)
+    # the D4RL ant: the goal is drawn once per env as in D4RL's v0 envs (ultra), not per reset (v2)
     goal_per_env: bool = False
 
 
-# TAP's 12 x 16 maze, as ULTRA_MAZE_TEST in SUPE's d4rl fork (wilcoxsonm21/d4rl maze_env.py) without "r" and "g"
+# TAP's 12 x 16 maze: ULTRA_MAZE_TEST of SUPE's d4rl fork (wilcoxsonm21/d4rl) without "r" and "g"
 ULTRA_MAZE = tuple(
     tuple(int(cell) for cell in row)
     for row in (
@@ -78,7 +78,7 @@ def _with_start_and_goal(layout, goal_cell):
 
 def _build_tasks():
     tasks = {}
-    # goal cells of the D4RL eval maps and of SUPE's goal variants -2/-3/-4 (wilcoxsonm21/d4rl maze_env.py)
+    # goal cells of the D4RL eval maps and of SUPE's goal variants -2/-3/-4 (wilcoxsonm21/d4rl)
     goals = {
         "umaze": (maps.U_MAZE, {"": (3, 1)}),
         "medium": (maps.MEDIUM_MAZE, {"": (6, 6), "-2": (1, 5), "-3": (6, 1), "-4": (6, 3)}),
@@ -114,8 +114,9 @@ def _build_tasks():
             tasks[task_id] = Task(
                 task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map
             )
-    # ultra (TAP's antmaze-ultra-{diverse,play}-v0, SUPE's -2/-3/-4): D4RL's ant only, 2,000-step episodes, the data
-    # made here by tools/make_maze_dataset.py by default (or TAP's .hdf5 files through --dataset-path)
+    # ultra (TAP's antmaze-ultra-{diverse,play}-v0, SUPE's -2/-3/-4): D4RL's ant only, 2,000-step
+    # episodes, the data made here by tools/make_maze_dataset.py by default (or TAP's .hdf5 files
+    # through --dataset-path)
     for suffix, cell in {"": (10, 14), "-2": (1, 14), "-3": (8, 1), "-4": (8, 7)}.items():
         for name in ("ultra-diverse", "ultra-play"):
             task_id, dataset_id = f"antmaze-{name}-v0{suffix}", f"local/antmaze/{name}-d4rl-ant-v0"
@@ -123,7 +124,7 @@ def _build_tasks():
             tasks[task_id] = Task(
                 task_id, "antmaze", None, 2000, dataset_id, maze_map, ant="d4rl", goal_per_env=True
             )
-    # corridors for tests and smoke runs (no default dataset); random actions reach the point maze's goal at times
+    # corridors for tests and smoke runs (no default dataset); random actions reach the goal at times
     corridor, short_corridor = (
         ((1,) * 5, (1, "r", 0, "g", 1), (1,) * 5),
         ((1,) * 4, (1, "r", "g", 1), (1,) * 4),
@@ -148,8 +149,8 @@ def _build_tasks():
 
 
 TASKS = _build_tasks()
-# per-domain settings of the SUPE README commands, shared by every method (an explicit flag always wins);
-# OGBench's domains get theirs in the section at the end
+# per-domain settings of the SUPE README commands, shared by every method (an explicit flag always
+# wins); OGBench's domains get theirs in the section at the end
 DOMAIN_DEFAULTS = {
     "antmaze": dict(
         offline_relabel_type="min", num_min_qs=1, init_temperature=0.05, rm_learning_starts=10_000
@@ -204,12 +205,13 @@ def flatten_observation(domain, obs):
 
 
 class D4RLAntMaze(MujocoEnv):
-    """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame. Its physics is OGBench's ant.xml, the
-    D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1, 1], 5 substeps: dt 0.1); cell (i, j) is
-    centred at (4j - 4, 4i - 4), so the start cell (1, 1) is the origin. As D4RL's eval env: observation qpos ++ qvel
-    (29), reward 1 within 0.5 m of the goal, which ends the episode (unless `continuing`), the goal the "g" cell's
-    centre plus U(0, 1) + U(0, 0.5) per coordinate, redrawn at every reset as in D4RL's v2 envs, or with
-    `goal_per_env` drawn once as in its v0 envs (ultra); the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
+    """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame. Its physics is
+    OGBench's ant.xml, the D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1,
+    1], 5 substeps: dt 0.1); cell (i, j) is centred at (4j - 4, 4i - 4), so the start cell (1, 1) is
+    the origin. As D4RL's eval env: observation qpos ++ qvel (29), reward 1 within 0.5 m of the
+    goal, which ends the episode (unless `continuing`), the goal the "g" cell's centre plus U(0, 1)
+    + U(0, 0.5) per coordinate, redrawn at every reset as in D4RL's v2 envs, or with `goal_per_env`
+    drawn once as in its v0 envs (ultra); the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
 
@@ -241,9 +243,10 @@ class D4RLAntMaze(MujocoEnv):
         )
         self.goal, self.goal_per_env = self.goal_cell_xy, goal_per_env
         if goal_per_env and self.goal_cell_xy is not None:
-            # D4RL's v0 envs draw it in the constructor from numpy's global generator, which the scripts seed before
-            # they build their envs: the training and the evaluation env each keep a goal of their own, a seed
-            # repeats them, and a resumed run rebuilds the same ones
+            # D4RL's v0 envs draw it in the constructor from numpy's global generator, which the
+            # scripts seed before they build their envs: the training and the evaluation env each
+            # keep a goal of their own, a seed repeats them, and a resumed run rebuilds the same
+            # ones
             self.goal = (
                 self.goal_cell_xy + np.random.uniform(0, 1, 2) + np.random.uniform(0, 0.5, 2)
             )
@@ -279,8 +282,8 @@ def make_env(task, eval_env=False, video_folder=None, video_every=1):
     """Single env with the flat observation, episode statistics and actions clipped to [-1, 1]."""
     render_mode = "rgb_array" if video_folder else None
     if task.domain == "kitchen":
-        # the training env pays the number of completed subtasks at every step and never ends early (SUPE's patch);
-        # the eval env pays each subtask once and terminates when all are done
+        # the training env pays the number of completed subtasks at every step and never ends early
+        # (SUPE's patch); the eval env pays each subtask once and terminates when all are done
         env = gym.make(
             task.gym_id,
             tasks_to_complete=list(task.kitchen_tasks),
@@ -324,8 +327,9 @@ def make_env(task, eval_env=False, video_folder=None, video_every=1):
 
 
 def training_reward(task, reward):
-    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1), kitchen is raw, and so
-    is OGBench, whose single-task envs and relabelled data pay -1/0 already (Cube, Scene: minus the subtasks left)."""
+    """The online and offline reward convention: mazes pay -1 per step and 0 at the goal (env: 0/1),
+    kitchen is raw, and so is OGBench, whose single-task envs and relabelled data pay -1/0 already
+    (Cube, Scene: minus the subtasks left)."""
     return reward - 1.0 if task.domain in ("antmaze", "pointmaze") else reward
 
 
@@ -337,7 +341,8 @@ def episode_success(task, info):
 
 
 def skill_maze(task):
-    """The maze layout without start and goal, and the ant: skills transfer across goals, never across mazes or ants."""
+    """The maze layout without start and goal, and the ant: skills transfer across goals, never
+    across mazes or ants."""
     # OGBench's env without its task: the skills serve all five tasks
     if task.domain in OGBENCH_DOMAINS:
         return task.gym_id.split("-singletask")[0]
@@ -354,7 +359,8 @@ def free_cells(task):
 
 
 def episode_seed(*keys):
-    """A reset seed that depends on every key (run seed, stream, episode...): seeds 1 and 2 share no episodes."""
+    """A reset seed that depends on every key (run seed, stream, episode...): seeds 1 and 2 share no
+    episodes."""
     return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
 
 
@@ -459,7 +465,8 @@ def _flatten_minari(domain, dataset):
 
 
 def _step_counter_timeouts(terminals, max_episode_steps):
-    """d4rl.qlearning_dataset's fallback for files without `timeouts`: every max_episode_steps-th step of an episode."""
+    """d4rl.qlearning_dataset's fallback for files without `timeouts`: every max_episode_steps-th
+    step of an episode."""
     timeouts, episode_step = np.zeros(len(terminals), dtype=bool), 0
     for i, terminal in enumerate(terminals):
         timeouts[i] = episode_step == max_episode_steps - 1
@@ -482,7 +489,8 @@ def _read_d4rl_file(task, path):
     except Exception as error:
         fail(f"cannot read dataset file {path}: {error}")
     if "rewards" not in raw and {"observations", "actions", "terminals", "qpos"} <= set(raw):
-        # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE relabels them anyway)
+        # OGBench's format: `terminals` marks the last step of each trajectory; no rewards (SUPE
+        # relabels them anyway)
         print(
             f"{path} is an OGBench dataset: its trajectory ends become timeouts, its missing rewards read as 0"
         )
@@ -523,7 +531,8 @@ def _read_d4rl_file(task, path):
             raw["next_observations"].astype(np.float32)[:, : obs.shape[1]],
             np.ones(len(obs), dtype=bool),
         )
-    # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is another episode's)
+    # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is
+    # another episode's)
     else:
         next_obs, keep = np.concatenate([obs[1:], obs[-1:]]), ~timeouts
         keep[-1] = False
@@ -542,8 +551,8 @@ def _read_d4rl_file(task, path):
 
 
 def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
-    """The offline data as flat float32 transitions with exact episode boundaries, checked against the env, and the
-    task on the ant the data was recorded on (`ant`: the one --ant asks for)."""
+    """The offline data as flat float32 transitions with exact episode boundaries, checked against
+    the env, and the task on the ant the data was recorded on (`ant`: the one --ant asks for)."""
     if dataset_path is not None and not os.path.exists(dataset_path):
         fail(f"--dataset-path {dataset_path} does not exist")
     if task.domain in OGBENCH_DOMAINS:
@@ -589,10 +598,12 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
 
 
 def ant_of_the_data(task, xy, source, requested=None):
-    """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in gymnasium-robotics'
-    frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the D4RL ant, in D4RL's frame."""
+    """The task on the ant whose maze frame holds the data's xy: Minari's antmaze data lies in
+    gymnasium-robotics' frame (its ant); D4RL's and OGBench's files, and data made by tools/ on the
+    D4RL ant, in D4RL's frame."""
     candidates = [task]
-    # the other ant too (where the task has one): picked when --ant is not given, else named in the refusal
+    # the other ant too (where the task has one): picked when --ant is not given, else named in the
+    # refusal
     if task.domain == "antmaze" and task.gym_id is not None:
         candidates.append(
             dataclasses.replace(task, ant="gymnasium" if task.ant == "d4rl" else "d4rl")
@@ -625,8 +636,9 @@ def ant_of_the_data(task, xy, source, requested=None):
     return candidates[best]
 
 
-# OGBench's single-task domains (docs/ogbench.md): its ids as --env names, its envs, its datasets and its relabelling,
-# all from the ogbench package. The maze domains walk OGBench's mazes (D4RL's medium and large, its own giant, an arena).
+# OGBench's single-task domains (docs/ogbench.md): its ids as --env names, its envs, its datasets
+# and its relabelling, all from the ogbench package. The maze domains walk OGBench's mazes (D4RL's
+# medium and large, its own giant, an arena).
 OGBENCH_DOMAINS = ("humanoidmaze", "antsoccer", "cube", "scene")
 OGBENCH_NAMES = (
     "humanoidmaze-{medium,large,giant}-{navigate,stitch}, antsoccer-{arena,medium}-navigate, "
@@ -660,7 +672,8 @@ def _ogbench_tasks():
     datasets["antsoccer-medium-navigate"] = (1000, "medium")
     for objects, steps in [("single", 200), ("double", 500), ("triple", 1000)]:
         datasets[f"cube-{objects}-play"] = (steps, None)
-    # OGBench's 750 steps are no whole number of 4-step skills, which the skill scripts need: 188 skills
+    # OGBench's 750 steps are no whole number of 4-step skills, which the skill scripts need: 188
+    # skills
     datasets["scene-play"] = (752, None)
     tasks = {}
     for dataset, (steps, maze) in datasets.items():
@@ -678,11 +691,13 @@ TASKS.update(_ogbench_tasks())
 
 
 def ogbench_env(task, render_mode=None):
-    """OGBench's single-task env from ogbench.make_env_and_datasets(name, env_only=True), with the task's time limit."""
+    """OGBench's single-task env from ogbench.make_env_and_datasets(name, env_only=True), with the
+    task's time limit."""
     import ogbench
 
     extra = {"render_mode": render_mode} if render_mode else {}
-    # the manipulation envs build their action space anew at every use, with a warning about its float64 bounds
+    # the manipulation envs build their action space anew at every use, with a warning about its
+    # float64 bounds
     warnings.filterwarnings("ignore", message=".*precision lowered by casting to float32")
     return ogbench.make_env_and_datasets(
         task.name, env_only=True, max_episode_steps=task.max_episode_steps, **extra
@@ -690,9 +705,9 @@ def ogbench_env(task, render_mode=None):
 
 
 def _ogbench_dataset(task, dataset_id, dataset_path):
-    """OGBench's loader and single-task relabelling (rewards and masks computed from the stored qpos and button states,
-    as make_env_and_datasets does, with an env of the task's own); the -val.npz file beside it is not read: no method
-    here validates."""
+    """OGBench's loader and single-task relabelling (rewards and masks computed from the stored qpos
+    and button states, as make_env_and_datasets does, with an env of the task's own); the -val.npz
+    file beside it is not read: no method here validates."""
     import ogbench
     from ogbench.relabel_utils import relabel_dataset
 
@@ -714,7 +729,8 @@ def _ogbench_dataset(task, dataset_id, dataset_path):
             f"dataset file {path} lacks {missing}, which OGBench computes {task.name}'s rewards from (found {found})"
         )
     relabel_env = ogbench_env(task)
-    # the maze envs' reset, which sets the goal, draws from numpy's global generator: leave it as it was
+    # the maze envs' reset, which sets the goal, draws from numpy's global generator: leave it as it
+    # was
     numpy_state = np.random.get_state()
     try:
         data = ogbench.load_dataset(path, add_info=True)
@@ -722,7 +738,8 @@ def _ogbench_dataset(task, dataset_id, dataset_path):
     except Exception as error:
         fail(f"cannot read OGBench dataset file {path} for {task.name}: {error}")
     np.random.set_state(numpy_state)
-    # OGBench's masks are 0 where the task is done: a true terminal; its terminals mark the trajectories' last steps
+    # OGBench's masks are 0 where the task is done: a true terminal; its terminals mark the
+    # trajectories' last steps
     return dict(
         observations=data["observations"],
         actions=data["actions"],
@@ -734,7 +751,8 @@ def _ogbench_dataset(task, dataset_id, dataset_path):
 
 
 def _ogbench_download(dataset_id):
-    """The path of OGBench's dataset file in its default folder, downloaded by OGBench's downloader on first use."""
+    """The path of OGBench's dataset file in its default folder, downloaded by OGBench's downloader
+    on first use."""
     from ogbench.utils import DATASET_URL, DEFAULT_DATASET_DIR, download_datasets
 
     folder = os.path.expanduser(DEFAULT_DATASET_DIR)
