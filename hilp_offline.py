@@ -50,7 +50,7 @@ class Args:
     save_model: bool = False
     """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
     env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
-    """the task (D4RL-style: antmaze-large-diverse-v2, a goal variant ...-v2-3, kitchen-mixed-v0)"""
+    """the task: D4RL-style (antmaze-large-diverse-v2, goal variant ...-v2-3) or an OGBench id"""
     dataset_id: Optional[str] = None
     """a Minari dataset id instead of the task's default (e.g. one that tools/ made)"""
     dataset_path: Optional[str] = None
@@ -137,15 +137,15 @@ class Args:
     num_qs: int = 10
     """number of critics in the ensemble"""
     num_min_qs: Optional[int] = None
-    """number of random target critics the TD target takes the min over (default: 1 mazes, 2 kitchen)"""
+    """random target critics the TD target takes the min over (default: 1 mazes, 2 manipulation)"""
     init_temperature: Optional[float] = None
-    """initial entropy temperature alpha (default: 0.05 mazes, 1.0 kitchen)"""
+    """initial entropy temperature alpha (default: 0.05 mazes, 1.0 kitchen, cube and scene)"""
     target_entropy: Optional[float] = None
     """the entropy target (default: -skill_dim / 2 = -16)"""
     backup_entropy: bool = False
     """subtract the entropy term in the TD target (off in every SUPE run)"""
     offline_relabel_type: Optional[Literal["min", "pred", "gt"]] = None
-    """offline reward label: `min` dataset minimum, `pred` reward model, `gt` dataset (default: min mazes, pred kitchen)"""
+    """offline reward label: `min` dataset minimum (mazes), `pred` reward model (else), `gt` dataset"""
     rnd_coef: float = 8.0
     """RND bonus coefficient on (s, tanh z)"""
     rnd_offline: bool = True
@@ -155,7 +155,7 @@ class Args:
     rnd_learning_starts: int = 10_000
     """env step from which the RND predictor trains (on the newest high-level transition)"""
     rm_learning_starts: Optional[int] = None
-    """env step from which the reward model trains (default: 10000 mazes, 5000 kitchen)"""
+    """env step from which the reward model trains (default: 10000 mazes, 5000 manipulation)"""
 
 
 # the values each numeric flag may take, checked before anything is created (experiment.py adds the

@@ -48,7 +48,7 @@ class Args:
     save_model: bool = False
     """save model weights to `runs/{run_name}/{exp_name}.pt` at the end"""
     env_id: Annotated[str, tyro.conf.arg(aliases=("--env",))] = "antmaze-large-diverse-v2"
-    """the task (D4RL-style: antmaze-large-diverse-v2, a goal variant ...-v2-3, kitchen-mixed-v0)"""
+    """the task: D4RL-style (antmaze-large-diverse-v2, goal variant ...-v2-3) or an OGBench id"""
     dataset_id: Optional[str] = None
     """a Minari dataset id instead of the task's default (e.g. one that tools/ made)"""
     dataset_path: Optional[str] = None
@@ -121,9 +121,9 @@ class Args:
     num_qs: int = 10
     """number of critics in the ensemble"""
     num_min_qs: Optional[int] = None
-    """number of random target critics the TD target takes the min over (default: 1 mazes, 2 kitchen)"""
+    """random target critics the TD target takes the min over (default: 1 mazes, 2 manipulation)"""
     init_temperature: Optional[float] = None
-    """initial entropy temperature alpha (default: 0.05 mazes, 1.0 kitchen)"""
+    """initial entropy temperature alpha (default: 0.05 mazes, 1.0 kitchen, cube and scene)"""
     target_entropy: Optional[float] = None
     """the entropy target (default: -skill_dim / 2)"""
     backup_entropy: bool = False
