@@ -12,6 +12,7 @@ Docs: docs/reading_guide.md, docs/ogbench.md
 
 import contextlib
 import dataclasses
+import difflib
 import importlib.util
 import io
 import os
@@ -174,10 +175,12 @@ def fail(message):
 def resolve_task(args):
     """Look up the task and fill the per-domain defaults of the fields left at None."""
     if args.env_id not in TASKS:
-        names = ", ".join(
-            name for name, task in TASKS.items() if task.domain not in OGBENCH_DOMAINS
-        )
-        fail(f"unknown --env {args.env_id!r}; valid names: {names}; and OGBench's {OGBENCH_NAMES}")
+        close = difflib.get_close_matches(args.env_id, TASKS, n=1)
+        guess = f"did you mean {close[0]!r}? " if close else ""
+        # the test corridors (no default dataset) are left out of the list
+        names = [name for name, task in TASKS.items() if task.dataset_id]
+        names = ", ".join(name for name in names if TASKS[name].domain not in OGBENCH_DOMAINS)
+        fail(f"unknown --env {args.env_id!r}; {guess}names: {names}; and OGBench's {OGBENCH_NAMES}")
     task = TASKS[args.env_id]
     for field, value in DOMAIN_DEFAULTS[task.domain].items():
         if getattr(args, field, 0) is None:

@@ -4,6 +4,7 @@ docs/explore_baseline.md."""
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -225,6 +226,14 @@ def test_unknown_env_lists_valid_names(tmp_path):
         and "antmaze-ultra-play-v0-4" in result.stderr
     )
     assert len(result.stderr.strip().splitlines()) == 1
+    assert "antmaze-tiny-v0" not in result.stderr  # the test corridors are not offered
+
+
+def test_a_misspelt_env_gets_the_closest_name(capsys):
+    with pytest.raises(SystemExit) as stop:
+        tasks.resolve_task(SimpleNamespace(env_id="antmaze-larg-diverse-v2", ant=None))
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "did you mean 'antmaze-large-diverse-v2'?" in err
 
 
 def test_missing_dataset_says_how_to_get_it_without_retrying(tmp_path, monkeypatch):
