@@ -410,5 +410,10 @@ if __name__ == "__main__":
         **spaces,
     )
     print(f"wrote {dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps:,} steps")
+    # the scripts find it by its id under the same root (benchmark/*.sh use runs/datasets)
+    print(
+        f"in {os.path.join(root, dataset_id)}: the scripts read it with --dataset-id {dataset_id}"
+    )
+    print(f"when MINARI_DATASETS_PATH is {root} (unset means ~/.minari/datasets)")
     if summary:
         print(f"quality: {summary}")
