@@ -467,18 +467,11 @@ def interleave(offline, online, num_minibatches):
     """Each minibatch gets its share of offline rows: [U*b_off], [U*b_on] -> [U*(b_off+b_on)]."""
     if offline is None:
         return online
-    return Batch(
-        *(
-            torch.cat(
-                [
-                    a.reshape(num_minibatches, -1, *a.shape[1:]),
-                    b.reshape(num_minibatches, -1, *b.shape[1:]),
-                ],
-                1,
-            ).reshape(-1, *a.shape[1:])
-            for a, b in zip(offline, online)
-        )
-    )
+    merged = []
+    for offline_rows, online_rows in zip(offline, online):
+        parts = [x.reshape(num_minibatches, -1, *x.shape[1:]) for x in (offline_rows, online_rows)]
+        merged.append(torch.cat(parts, 1).reshape(-1, *offline_rows.shape[1:]))
+    return Batch(*merged)
 
 
 # [shared:offline-labels] end
