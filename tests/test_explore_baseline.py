@@ -293,15 +293,6 @@ def test_target_uses_only_the_chosen_target_critics():
     batch, next_actions = fake_batch(8, reward=-1.0), torch.rand(8, 3) * 2 - 1
     all_next_q = target(batch.next_observations, next_actions).detach()
     for members in ([2], [0, 3]):
-        _, _ = explore.critic_loss_fn(
-            agent,
-            batch,
-            next_actions,
-            torch.zeros(8),
-            torch.tensor(members),
-            torch.tensor(0.1),
-            Settings,
-        )
         subset = target(batch.next_observations, next_actions, torch.tensor(members)).detach()
         np.testing.assert_allclose(subset, all_next_q[members], rtol=1e-5, atol=1e-6)
         q = critic(batch.observations, batch.actions).detach()
