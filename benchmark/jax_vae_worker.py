@@ -24,9 +24,16 @@ import sys
 import time
 from functools import partial
 
-import flax.linen as nn
-import jax
-import jax.numpy as jnp
+try:
+    import flax.linen as nn
+    import jax
+    import jax.numpy as jnp
+except ImportError as missing:  # started by hand, outside the JAX venv
+    print(
+        f"error: {missing}: benchmark/vae_vs_jax.py runs this worker with the venv of --jax-python",
+        file=sys.stderr,
+    )
+    sys.exit(2)
 import numpy as np
 import optax
 from flax.training.train_state import TrainState

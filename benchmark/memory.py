@@ -7,7 +7,9 @@ few hundred env steps with 20 update calls at the paper's sizes, and reports the
     python benchmark/memory.py        # writes docs/benchmarks/memory.md
 """
 
+import os
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -80,9 +82,19 @@ def make_synthetic_dataset(num_episodes=1000, steps=1000, seed=0):
 if __name__ == "__main__":
     import minari
 
+    if sys.argv[1:]:
+        print(
+            f"error: benchmark/memory.py takes no flags (got {' '.join(sys.argv[1:])})",
+            file=sys.stderr,
+        )
+        sys.exit(2)
     if DATASET not in minari.list_local_datasets():
         start = time.time()
-        make_synthetic_dataset()
+        try:
+            make_synthetic_dataset()
+        except BaseException:  # an interrupted build leaves no half-made dataset behind
+            shutil.rmtree(os.path.join(minari.storage.get_dataset_path(), DATASET), True)
+            raise
         print(f"built {DATASET} in {time.time() - start:.0f} s")
     command = [
         sys.executable,

@@ -21,6 +21,7 @@ episodes last 2000 steps); the ultra tasks read local/antmaze/ultra-diverse-d4rl
     python tools/make_maze_dataset.py --env antmaze-ultra-diverse-v0 --expert assets/ant_expert.pt
 """
 
+import importlib.metadata
 import os
 import sys
 import tempfile
@@ -30,7 +31,6 @@ from dataclasses import dataclass
 from typing import Literal, Optional
 
 import gymnasium as gym
-import gymnasium_robotics
 import numpy as np
 import torch
 import tyro
@@ -353,7 +353,6 @@ def quality_summary(quality):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    gym.register_envs(gymnasium_robotics)
     mazes = [name for name, task in TASKS.items() if task.domain in ("antmaze", "pointmaze")]
     if args.env not in mazes:
         fail(f"--env {args.env!r} is not a maze task; valid: {', '.join(mazes)}")
@@ -406,7 +405,7 @@ if __name__ == "__main__":
         episodes,
         algorithm_name=algorithm,
         description=f"{args}",
-        requirements=[f"gymnasium-robotics=={gymnasium_robotics.__version__}"],
+        requirements=[f"gymnasium-robotics=={importlib.metadata.version('gymnasium-robotics')}"],
         **spaces,
     )
     print(f"wrote {dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps:,} steps")
