@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # AntMaze data on the D4RL ant, made on this machine: 1M transitions of antmaze-$MAZE-diverse data (MAZE=medium by
 # default, large, or ultra: TAP's 12 x 16 maze) steered by the committed directional expert assets/ant_expert.pt, written
-# as the Minari dataset local/antmaze/$MAZE-diverse-d4rl-ant-v0 under $MINARI_DATASETS_PATH (default runs/datasets),
+# as the Minari dataset local/antmaze/$MAZE-diverse-d4rl-ant-v0 under $MINARI_DATASETS_PATH (default ~/.minari/datasets),
 # about 10 min of one core.
 # TRAIN_EXPERT=1 (or a missing asset) first retrains that expert in two stages and rewrites its check table
 # docs/benchmarks/ant_expert.md: OGBench's SAC recipe on the open floor (400k steps, about 1.7 h of one core), then
@@ -10,7 +10,7 @@
 # delete those folders to train from scratch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$PWD/runs/datasets}
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$HOME/.minari/datasets}  # Minari's default
 MAZE=${MAZE:-medium}
 case $MAZE in
     medium | large) TASK=antmaze-$MAZE-diverse-v2 ;;

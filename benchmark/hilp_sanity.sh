@@ -4,7 +4,7 @@
 # "Online w/ HILP Skills" on the same skills. Outputs docs/benchmarks/hilp_sanity.{png,csv,md}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$PWD/runs/datasets}
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$HOME/.minari/datasets}  # Minari's default
 export OMP_NUM_THREADS=1
 DATASET=local/pointmaze/umaze-planner-v0
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||

@@ -7,7 +7,7 @@
    its xy with zero velocity), success rate over the eval episodes. Twice: with the actor's mean clipped to [-1, 1]
    (HILP's own goal-reaching evaluation, temperature 0) and with sampled actions (what the HILP methods execute online).
 
-    MINARI_DATASETS_PATH=runs/datasets python benchmark/hilp_skill_probe.py --env pointmaze-medium-v2 \
+    python benchmark/hilp_skill_probe.py --env pointmaze-medium-v2 \
         --dataset-id local/pointmaze/medium-planner-v0 --num-episodes 20 \
         --skill-checkpoints runs/pointmaze_cpu_skills_medium/hilp_offline/seed{1,2,3}/skills.pt
 """

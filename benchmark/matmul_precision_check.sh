@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
-export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$HOME/.minari/datasets}  # Minari's default
 export OMP_NUM_THREADS=1
 DATASET=local/pointmaze/medium-planner-v0
 OUT=${OUT:-$REPO/runs/matmul_precision_check}

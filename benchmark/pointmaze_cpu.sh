@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
-export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$REPO/runs/datasets}
+export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$HOME/.minari/datasets}  # Minari's default
 export OMP_NUM_THREADS=1
 MAZE=${MAZE:-medium}
 GOAL=${GOAL--2}  # SUPE's goal variants -2/-3/-4; empty: D4RL's goal

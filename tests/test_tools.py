@@ -646,3 +646,16 @@ def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):
         [*plot, "--groups", f"SUPE={tmp_path}/runs/a*"], capture_output=True, text=True
     )
     assert one.returncode == 0 and (tmp_path / "out" / "plot.png").exists(), one.stderr
+
+
+PROGRAMS = sorted(str(path.relative_to(REPO)) for path in [*REPO.glob("tools/*.py"), *REPO.glob("benchmark/*.py")])
+
+
+@pytest.mark.parametrize("program", PROGRAMS)
+def test_every_tool_refuses_an_unknown_flag_in_its_own_words_and_writes_nothing(program, tmp_path):
+    # the JAX workers stop earlier, at the missing JAX venv (flax is not installed here)
+    result = subprocess.run([sys.executable, str(REPO / program), "--no-such-flag"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr and "Adroit" not in result.stderr + result.stdout
+    assert list(tmp_path.iterdir()) == []

@@ -409,7 +409,7 @@ if __name__ == "__main__":
         **spaces,
     )
     print(f"wrote {dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps:,} steps")
-    # the scripts find it by its id under the same root (benchmark/*.sh use runs/datasets)
+    # the scripts find it by its id under the same root (benchmark/*.sh use Minari's default too)
     print(
         f"in {os.path.join(root, dataset_id)}: the scripts read it with --dataset-id {dataset_id}"
     )
