@@ -648,7 +648,9 @@ def test_plot_runs_refuses_a_group_of_two_scripts_and_writes_nothing(tmp_path):
     assert one.returncode == 0 and (tmp_path / "out" / "plot.png").exists(), one.stderr
 
 
-PROGRAMS = sorted(str(path.relative_to(REPO)) for path in [*REPO.glob("tools/*.py"), *REPO.glob("benchmark/*.py")])
+PROGRAMS = sorted(
+    str(path.relative_to(REPO)) for path in [*REPO.glob("tools/*.py"), *REPO.glob("benchmark/*.py")]
+)
 
 
 @pytest.mark.parametrize("program", PROGRAMS)
