@@ -13,7 +13,6 @@ Docs: docs/reading_guide.md, docs/ogbench.md
 import contextlib
 import dataclasses
 import difflib
-import importlib.util
 import io
 import os
 import socket
@@ -21,12 +20,13 @@ import sys
 import tempfile
 import urllib.parse
 import warnings
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.mujoco import MujocoEnv
+from ogbench.locomaze.ant import AntEnv
 
 # gymnasium-robotics prints an unrelated Adroit notice at import
 with contextlib.redirect_stderr(io.StringIO()):
@@ -207,44 +207,26 @@ def flatten_observation(domain, obs):
     return np.asarray(obs["observation"], dtype=np.float32)[..., KITCHEN_OBS_INDICES]
 
 
-class D4RLAntMaze(MujocoEnv):
-    """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame. Its physics is
-    OGBench's ant.xml, the D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1,
-    1], 5 substeps: dt 0.1); cell (i, j) is centred at (4j - 4, 4i - 4), so the start cell (1, 1) is
-    the origin. As D4RL's eval env: observation qpos ++ qvel (29), reward 1 within 0.5 m of the
-    goal, which ends the episode (unless `continuing`), the goal the "g" cell's centre plus U(0, 1)
-    + U(0, 0.5) per coordinate, redrawn at every reset as in D4RL's v2 envs, or with `goal_per_env`
-    drawn once as in its v0 envs (ultra); the start qpos/qvel noise U(+-0.1)/N(0, 0.1)."""
-
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
+class D4RLAntMaze(AntEnv):
+    """The ant of D4RL's AntMaze datasets and of the paper, in D4RL's maze frame: OGBench's ant, the
+    D4RL ant maintained (timestep 0.02 with RK4, gear 30 on actions in [-1, 1], 5 substeps: dt 0.1;
+    observation qpos ++ qvel, 29; start noise U(+-0.1)/N(0, 0.1)), in D4RL's walls. Cell (i, j) is
+    centred at (4j - 4, 4i - 4), so the start cell (1, 1) is the origin. As D4RL's eval env: reward
+    1 within 0.5 m of the goal, which ends the episode (unless `continuing`), the goal the "g" cell's
+    centre plus U(0, 1) + U(0, 0.5) per coordinate, redrawn at every reset as in D4RL's v2 envs, or
+    with `goal_per_env` drawn once as in its v0 envs (ultra)."""
 
     def __init__(self, maze_map, continuing=False, goal_per_env=False, render_mode=None):
-        import xml.etree.ElementTree as ElementTree
-
-        ogbench_assets = os.path.join(
-            os.path.dirname(importlib.util.find_spec("ogbench").origin), "locomaze", "assets"
-        )
-        tree = ElementTree.parse(os.path.join(ogbench_assets, "ant.xml"))
+        tree, cells = ElementTree.parse(AntEnv.xml_file), {}
         for i, row in enumerate(maze_map):
             for j, cell in enumerate(row):
+                cells[cell] = np.array([4.0 * j - 4, 4.0 * i - 4])
                 if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks
-                    block = dict(
-                        type="box", pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall"
-                    )
-                    ElementTree.SubElement(
-                        tree.find(".//worldbody"), "geom", contype="1", conaffinity="1", **block
-                    )
-        cells = {
-            cell: np.array([4.0 * j - 4, 4.0 * i - 4])
-            for i, row in enumerate(maze_map)
-            for j, cell in enumerate(row)
-        }
-        self.start_xy, self.goal_cell_xy, self.continuing = (
-            cells.get("r", np.zeros(2)),
-            cells.get("g"),
-            continuing,
-        )
-        self.goal, self.goal_per_env = self.goal_cell_xy, goal_per_env
+                    wall = dict(pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall")
+                    wall.update(type="box", contype="1", conaffinity="1")
+                    ElementTree.SubElement(tree.find(".//worldbody"), "geom", **wall)
+        self.start_xy, self.goal_cell_xy = cells.get("r", np.zeros(2)), cells.get("g")
+        self.goal, self.goal_per_env, self.continuing = self.goal_cell_xy, goal_per_env, continuing
         if goal_per_env and self.goal_cell_xy is not None:
             # D4RL's v0 envs draw it in the constructor from numpy's global generator, which the
             # scripts seed before they build their envs: the training and the evaluation env each
@@ -253,32 +235,25 @@ class D4RLAntMaze(MujocoEnv):
             self.goal = (
                 self.goal_cell_xy + np.random.uniform(0, 1, 2) + np.random.uniform(0, 0.5, 2)
             )
-        space = gym.spaces.Box(-np.inf, np.inf, (29,), np.float64)
-        # MuJoCo reads the file once, to compile the model
+        # MuJoCo reads the file once, to compile the model; renders at MuJoCo's default 480 x 480
         with tempfile.TemporaryDirectory() as folder:
-            xml_path = os.path.join(folder, "ant_maze.xml")
-            tree.write(xml_path)
-            MujocoEnv.__init__(
-                self, xml_path, frame_skip=5, observation_space=space, render_mode=render_mode
+            tree.write(os.path.join(folder, "ant_maze.xml"))
+            super().__init__(
+                os.path.join(folder, "ant_maze.xml"), render_mode=render_mode, width=480, height=480
             )
 
     def step(self, action):
-        self.do_simulation(action, self.frame_skip)
-        obs = np.concatenate([self.data.qpos, self.data.qvel])
+        obs = super().step(action)[0]
         success = bool(np.linalg.norm(obs[:2] - self.goal) <= 0.5)
         return obs, float(success), success and not self.continuing, False, {"success": success}
 
     def reset_model(self):
-        qpos = self.init_qpos + self.np_random.uniform(-0.1, 0.1, self.model.nq)
-        qpos[:2] += self.start_xy
-        self.set_state(qpos, self.init_qvel + 0.1 * self.np_random.standard_normal(self.model.nv))
+        super().reset_model()
+        self.set_xy(self.get_xy() + self.start_xy)
         if self.goal_cell_xy is not None and not self.goal_per_env:
-            self.goal = (
-                self.goal_cell_xy
-                + self.np_random.uniform(0, 1, 2)
-                + self.np_random.uniform(0, 0.5, 2)
-            )
-        return np.concatenate([self.data.qpos, self.data.qvel])
+            self.goal = self.goal_cell_xy + self.np_random.uniform(0, 1, 2)
+            self.goal += self.np_random.uniform(0, 0.5, 2)
+        return self.get_ob()
 
 
 def make_env(task, eval_env=False, video_folder=None, video_every=1):
@@ -647,11 +622,24 @@ OGBENCH_NAMES = (
     "humanoidmaze-{medium,large,giant}-{navigate,stitch}, antsoccer-{arena,medium}-navigate, "
     "cube-{single,double,triple}-play and scene-play, each as <name>-singletask[-task{1..5}]-v0"
 )
-GIANT_MAZE = (  # ogbench/locomaze/maze.py, rows top to bottom (1: wall)
-    "1111111111111111", "1010000001100001", "1010110101001101", "1000100100010001",
-    "1011101111110101", "1000100010000101", "1110101001010111", "1000100100010001",
-    "1010101111110101", "1011100010001101", "1000001000100001", "1111111111111111",
-)  # fmt: skip
+# ogbench/locomaze/maze.py's giant maze, rows top to bottom (1: wall)
+GIANT_MAZE = tuple(
+    tuple(int(cell) for cell in row)
+    for row in (
+        "1111111111111111",
+        "1010000001100001",
+        "1010110101001101",
+        "1000100100010001",
+        "1011101111110101",
+        "1000100010000101",
+        "1110101001010111",
+        "1000100100010001",
+        "1010101111110101",
+        "1011100010001101",
+        "1000001000100001",
+        "1111111111111111",
+    )
+)
 # navigation pays -1/0 and ends at the goal like AntMaze; manipulation counts subtasks like Kitchen
 DOMAIN_DEFAULTS["humanoidmaze"] = DOMAIN_DEFAULTS["antsoccer"] = DOMAIN_DEFAULTS["antmaze"]
 DOMAIN_DEFAULTS["cube"] = DOMAIN_DEFAULTS["scene"] = DOMAIN_DEFAULTS["kitchen"]
@@ -662,7 +650,7 @@ def _ogbench_tasks():
     mazes = {
         "medium": maps.MEDIUM_MAZE,
         "large": maps.LARGE_MAZE,
-        "giant": [[int(cell) for cell in row] for row in GIANT_MAZE],
+        "giant": GIANT_MAZE,
         "arena": walled_room,
     }
     # OGBench's dataset name (without -v0) -> its env's episode length and the maze its agent walks
