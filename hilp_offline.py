@@ -837,16 +837,16 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if args.target_entropy is None:
         args.target_entropy = -args.skill_dim / 2
-    checkpoint = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
+    resumed = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    if checkpoint:  # a resumed run goes on in its own folder
-        run_name = checkpoint["run_name"]
+    if resumed:  # a resumed run goes on in its own folder
+        run_name = resumed["run_name"]
 
     # ALGO LOGIC: offline phase, the HILP skills
     hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
     # a checkpoint of the offline phase resumes pretraining; one of the online phase holds the skills
-    resume_pretraining = checkpoint if checkpoint and checkpoint["phase"] == "offline" else None
-    checkpoint = checkpoint if checkpoint and checkpoint["phase"] == "online" else None
+    resume_pretraining = resumed if resumed and resumed["phase"] == "offline" else None
+    checkpoint = resumed if resumed and resumed["phase"] == "online" else None
     pretrain = not (checkpoint or args.skill_checkpoint)
     if checkpoint:
         hilp.load_state_dict(checkpoint["hilp"])
