@@ -85,11 +85,6 @@ def _build_tasks():
         "medium": (maps.MEDIUM_MAZE, {"": (6, 6), "-2": (1, 5), "-3": (6, 1), "-4": (6, 3)}),
         "large": (maps.LARGE_MAZE, {"": (7, 9), "-2": (7, 2), "-3": (1, 10), "-4": (7, 6)}),
     }
-    antmaze = {
-        "umaze": "AntMaze_UMaze-v5",
-        "medium": "AntMaze_Medium-v5",
-        "large": "AntMaze_Large-v5",
-    }
     pointmaze_steps = {"umaze": 300, "medium": 600, "large": 800}
     for maze, datasets in [
         ("umaze", ["umaze", "umaze-diverse"]),
@@ -97,6 +92,7 @@ def _build_tasks():
         ("large", ["large-play", "large-diverse"]),
     ]:
         layout, goal_cells = goals[maze]
+        gym_maze = "UMaze" if maze == "umaze" else maze.capitalize()  # gymnasium-robotics' ids
         for suffix, cell in goal_cells.items():
             maze_map, steps = _with_start_and_goal(layout, cell), 700 if maze == "umaze" else 1000
             for name in datasets:
@@ -104,14 +100,14 @@ def _build_tasks():
                 tasks[task_id] = Task(
                     task_id,
                     "antmaze",
-                    antmaze[maze],
+                    f"AntMaze_{gym_maze}-v5",
                     steps,
                     f"D4RL/antmaze/{name}-v1",
                     maze_map,
                     ant="gymnasium",
                 )
             task_id, steps = f"pointmaze-{maze}-v2{suffix}", pointmaze_steps[maze]
-            gym_id = f"PointMaze_{'UMaze' if maze == 'umaze' else maze.capitalize()}-v3"
+            gym_id = f"PointMaze_{gym_maze}-v3"
             tasks[task_id] = Task(
                 task_id, "pointmaze", gym_id, steps, f"D4RL/pointmaze/{maze}-v2", maze_map
             )
@@ -505,10 +501,8 @@ def _read_d4rl_file(task, path):
     else:
         timeouts = _step_counter_timeouts(raw["terminals"].astype(bool), task.max_episode_steps)
     if "next_observations" in raw:
-        next_obs, keep = (
-            raw["next_observations"].astype(np.float32)[:, : obs.shape[1]],
-            np.ones(len(obs), dtype=bool),
-        )
+        next_obs = raw["next_observations"].astype(np.float32)[:, : obs.shape[1]]
+        keep = np.ones(len(obs), dtype=bool)
     # d4rl.qlearning_dataset: pair o_t with o_t+1, drop the steps at timeouts (their o_t+1 is
     # another episode's)
     else:
@@ -548,13 +542,9 @@ def load_dataset(task, env, dataset_id=None, dataset_path=None, ant=None):
             ),
             dataset_path or dataset_id,
         )
+    dtypes = dict(terminals=bool, episode_ends=bool)  # the rest: float32
     data = Dataset(
-        **{
-            key: np.asarray(
-                data[key], dtype=np.float32 if key not in ("terminals", "episode_ends") else bool
-            )
-            for key in Dataset._fields
-        }
+        **{key: np.asarray(data[key], dtypes.get(key, np.float32)) for key in Dataset._fields}
     )
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     if data.observations.shape[1] != obs_dim or data.actions.shape[1] != action_dim:
