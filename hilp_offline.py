@@ -11,6 +11,7 @@ Usage: python hilp_offline.py --env antmaze-large-diverse-v2
 """
 
 import copy
+import dataclasses
 import os
 import random
 import time
@@ -841,6 +842,10 @@ if __name__ == "__main__":
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     if resumed:  # a resumed run goes on in its own folder
         run_name = resumed["run_name"]
+        # and on the ant its data picked: online, it may read no data
+        if resumed.get("ant", task.ant) != task.ant:
+            task = dataclasses.replace(task, ant=resumed["ant"])
+            env = tasks.make_env(task)
 
     # ALGO LOGIC: offline phase, the HILP skills
     hilp = HILP(obs_dim, action_dim, args.hilp_hidden_dim, args.skill_dim).to(device)
@@ -953,6 +958,7 @@ if __name__ == "__main__":
             "first_goal_step": first_goal_step,
             "last_eval_success": float(last_eval_success),
             "visited_cells": sorted(visited_cells),
+            "ant": task.ant,
         }
 
     eval_generator = torch.Generator(device=device)
@@ -974,7 +980,7 @@ if __name__ == "__main__":
     next_checkpoint = experiment.next_multiple(start_step, args.checkpoint_frequency)
     while True:
         if global_step >= next_eval or global_step >= args.total_timesteps:
-            # the decoder's evaluation samples
+            # the skill actor's evaluation samples
             eval_generator.manual_seed(tasks.episode_seed(args.seed, 2, global_step))
             # [shared:evaluation] begin
             round_seed = tasks.episode_seed(args.seed, 1, global_step)

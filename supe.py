@@ -9,6 +9,7 @@ Docs: docs/supe.md
 Usage: python supe.py --env antmaze-large-diverse-v2
 """
 
+import dataclasses
 import os
 import random
 import time
@@ -798,6 +799,10 @@ if __name__ == "__main__":
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     if resumed:  # a resumed run goes on in its own folder
         run_name = resumed["run_name"]
+        # and on the ant its data picked: online, it may read no data
+        if resumed.get("ant", task.ant) != task.ant:
+            task = dataclasses.replace(task, ant=resumed["ant"])
+            env = tasks.make_env(task)
 
     # ALGO LOGIC: offline phase, the skills
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon)
@@ -914,6 +919,7 @@ if __name__ == "__main__":
             "first_goal_step": first_goal_step,
             "last_eval_success": float(last_eval_success),
             "visited_cells": sorted(visited_cells),
+            "ant": task.ant,
         }
 
     eval_generator = torch.Generator(device=device)

@@ -30,6 +30,11 @@ Pieces, the same work as vs_jax.py's torch worker (rows = UTD * BATCH, half = ro
 `update` (one update call on `rows` rows), `rnd_reward` (the RND bonus on both halves of `rows` rows), `rm_mask` (the
 reward model's mask on `half` rows, the offline half), `rm_update` (the reward model's UTD steps on `half` rows, the
 online half), `rnd_update` (one RND step on one transition), `sample` (one action for one observation).
+With END_TO_END=1 (vs_jax.py's `--end-to-end`), also `env_step`: one whole ExPLORe env step, as its loop runs it: an
+action from the actor for the env's observation, a step of OGBench's ant (the D4RL ant, 29 / 8; a reset every 1,000
+steps), the transition written into the numpy buffer, then every piece above but `sample` once. That needs ogbench
+and its mujoco in this venv too: JAXVENV/bin/pip install "ogbench==1.2.2" "mujoco==3.11.0" "dm_control==1.0.44"
+"gymnasium==1.4.0" "numpy==1.26.4".
 
     python benchmark/vs_jax.py --jax-python JAXVENV/bin/python --jax-worker benchmark/jax_rlpd_worker.py --utd 2 20
 
@@ -375,6 +380,38 @@ def main():
         rm_update=time_rm_update,
     )
     pieces.update(rnd_update=time_rnd_update, sample=time_sample)
+    if os.environ.get("END_TO_END") == "1":
+        from ogbench.locomaze.ant import AntEnv
+
+        env = AntEnv(render_mode=None)
+        live = {"obs": env.reset(seed=0)[0], "step": 0, "index": 0}
+
+        def time_env_step():
+            observation = live["obs"].astype(np.float32)[None]
+            actor = state["learner"].actor
+            action, state["key"] = sample_action(
+                actor.apply_fn, actor.params, state["key"], observation
+            )
+            action = np.asarray(action)[0]
+            next_observation, reward, terminated, truncated, _ = env.step(action)
+            index = live["index"] % capacity  # the newest transition overwrites the oldest
+            transition = dict(observations=observation[0], actions=action, rewards=reward - 1.0)
+            transition.update(masks=1.0 - terminated, next_observations=next_observation)
+            for name, value in transition.items():
+                buffer[name][index] = value
+            live.update(obs=next_observation, step=live["step"] + 1, index=live["index"] + 1)
+            if terminated or live["step"] == 1000:
+                live.update(obs=env.reset()[0], step=0)
+            for piece in (
+                time_rnd_reward,
+                time_rm_mask,
+                time_update,
+                time_rm_update,
+                time_rnd_update,
+            ):
+                piece()
+
+        pieces["env_step"] = time_env_step
     if workload == "update":
         pieces = {"update": time_update}
     for piece in pieces.values():

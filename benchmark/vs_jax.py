@@ -10,7 +10,9 @@ variables UTD, BATCH and WORKLOAD=all) and one torch worker per variant, pins th
 of calls round-robin, rotating the order every round, so that only one worker computes at a time and all see the same
 load.
 A ratio is a torch block's median over the JAX block's median of the same round; the table gives the median over rounds
-(the first round dropped) with its range.
+(the first round dropped) with its range. `--end-to-end` adds `env_step`, one whole ExPLORe env step on each side as
+its loop runs it (an action from the actor, a step of OGBench's ant, the buffer write, then every learning piece):
+the ratio a user sees, up to logging.
 
     python benchmark/vs_jax.py --jax-python JAXVENV/bin/python --jax-worker benchmark/jax_rlpd_worker.py --threads 1 --utd 2 20
 
@@ -48,6 +50,8 @@ STEP = "all six: one ExPLORe env step's learning"
 # SUPE's high level, once per skill (4 env steps): 4 update calls, each with its RND bonuses and reward-model mask, then
 # one reward-model update, one RND step and one skill sampled; its sizes are the same (29-dim state, 8-dim skill)
 SUPE_STEP = "SUPE: one high-level step's learning"
+# --end-to-end: the step as explore_baseline.py's loop runs it, the env and the buffer write included
+END_TO_END = "env_step"
 SUPE_COUNTS = dict(update=4, rnd_reward=4, rm_mask=4, rm_update=1, rnd_update=1, sample=1)
 
 
@@ -78,6 +82,9 @@ class Args:
     """worker: the variant it runs"""
     utd_ratio: int = 20
     """worker: its UTD ratio"""
+    end_to_end: bool = False
+    """also time `env_step`, one whole ExPLORe env step on each side: acting, a step of OGBench's ant,
+    the buffer write and every learning piece (the JAX venv then needs ogbench, see its worker)"""
 
 
 def torch_worker(args):
@@ -151,6 +158,25 @@ def torch_worker(args):
         rnd_update=rnd_update,
     )
     pieces["sample"] = sample
+    if args.end_to_end:
+        from ogbench.locomaze.ant import AntEnv
+
+        env = AntEnv(render_mode=None)
+        live = {"obs": env.reset(seed=0)[0], "step": 0}
+
+        def env_step():  # explore_baseline.py's loop: act, step the env, store, then learn
+            obs = torch.as_tensor(live["obs"], dtype=torch.float32)[None]
+            with torch.no_grad():
+                action = agent.actor.sample(obs)[0][0].numpy()
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            buffer.add(live["obs"], action, reward - 1.0, 1.0 - float(terminated), next_obs)
+            live.update(obs=next_obs, step=live["step"] + 1)
+            if terminated or live["step"] == 1000:
+                live.update(obs=env.reset()[0], step=0)
+            for piece in (rnd_reward, rm_mask, update, rm_update, rnd_update):
+                piece()
+
+        pieces["env_step"] = env_step
     for piece in pieces.values():
         for _ in range(3):
             piece()
@@ -210,6 +236,7 @@ def campaign(args, utd):
         "BATCH": str(args.batch_size),
         "WORKLOAD": "all",
         "XLA_FLAGS": xla,
+        "END_TO_END": str(int(args.end_to_end)),
     }
     started = time.time()
     workers = [Worker("JAX", [*pin, args.jax_python, args.jax_worker, "worker", "scan"], jax_env)]
@@ -228,16 +255,18 @@ def campaign(args, utd):
             str(utd),
         ]
         own += ["--threads", threads, "--batch-size", str(args.batch_size)]
+        own += ["--end-to-end"] if args.end_to_end else []
         workers.append(Worker(f"torch {variant}", own, env))
         print(
             f"UTD {utd}: the torch {variant} worker is ready after {time.time() - started:.0f} s",
             flush=True,
         )
-    blocks = {(worker.name, piece): [] for worker in workers for piece in PIECES}
+    pieces = PIECES + [END_TO_END] * args.end_to_end
+    blocks = {(worker.name, piece): [] for worker in workers for piece in pieces}
     for round_index in range(args.rounds):
         shift = round_index % len(workers)
-        for piece in PIECES:
-            n = args.calls if piece == "update" else 10 * args.calls
+        for piece in pieces:
+            n = args.calls if piece in ("update", END_TO_END) else 10 * args.calls
             for worker in workers[shift:] + workers[:shift]:
                 blocks[(worker.name, piece)].append(statistics.median(worker.time(piece, n)))
         update_ms = ", ".join(
@@ -258,7 +287,7 @@ def campaign(args, utd):
         ]
         blocks[(worker.name, SUPE_STEP)] = weighted
     rows = []
-    for piece in PIECES + [STEP, SUPE_STEP]:
+    for piece in pieces + [STEP, SUPE_STEP]:
         reference = blocks[("JAX", piece)][1:]
         for worker in workers:
             own = blocks[(worker.name, piece)][1:]
@@ -266,6 +295,19 @@ def campaign(args, utd):
             rows.append(dict(utd=utd, piece=piece, worker=worker.name, median_ms=statistics.median(own) * 1e3,
                              ratio=statistics.median(ratios), low=min(ratios), high=max(ratios)))  # fmt: skip
     return rows
+
+
+def cpu_description():
+    """The CPU's model, family and the ISA flags that decide its GEMM kernels (Linux's /proc/cpuinfo)."""
+    if not os.path.exists("/proc/cpuinfo"):
+        return platform.processor() or platform.machine()
+    with open("/proc/cpuinfo") as file:
+        first = file.read().split("\n\n")[0].splitlines()
+    info = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first)}
+    wanted = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
+    flags = [flag for flag in wanted if flag in info.get("flags", "").split()]
+    family = f"family {info.get('cpu family')} model {info.get('model')}"
+    return f"{info.get('model name')} ({family}; {' '.join(flags) or 'no AVX2'})"
 
 
 def driver(args):
@@ -290,7 +332,7 @@ def driver(args):
         f"`{command}`",
         "",
         f"torch {torch.__version__}; jax {' / flax '.join(versions[:2])} / optax {versions[2] if len(versions) > 2 else '?'};"
-        f" {platform.machine()}, {os.cpu_count()} CPUs; AntMaze sizes (obs 29, action 8), 10 LayerNorm critics of 3x256, "
+        f" {cpu_description()}, {os.cpu_count()} CPUs; AntMaze sizes (obs 29, action 8), 10 LayerNorm critics of 3x256, "
         f"batch {args.batch_size}, one random target critic; {args.rounds - 1} timed rounds, the first dropped. "
         "Ratio: torch time over JAX time, the median of the per-round ratios [min-max]; below 1 is faster than JAX.",
         "",
@@ -300,7 +342,7 @@ def driver(args):
         "|-|-|-|" + "-|-|" * len(args.variants),
     ]
     for utd in args.utd:
-        for piece in PIECES + [STEP, SUPE_STEP]:
+        for piece in PIECES + [STEP, SUPE_STEP] + [END_TO_END] * args.end_to_end:
             cells = {
                 row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece
             }

@@ -11,7 +11,15 @@ import h5py
 import mujoco
 import numpy as np
 import pytest
-from conftest import REPO, import_script, only_run, read_scalars, run_script
+from conftest import (
+    REPO,
+    SKILL_TINY,
+    check_resume_at_an_episode_end,
+    import_script,
+    only_run,
+    read_scalars,
+    run_script,
+)
 
 import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
@@ -214,6 +222,22 @@ def test_skills_made_on_the_d4rl_ant_stay_with_it(tmp_path):
     accepted = run_script("online_traj_skill.py", "--env", "antmaze-tiny-v0", "--skill-checkpoint", skills, "--ant", "d4rl",
                           *tiny, cwd=tmp_path / "same")  # fmt: skip
     assert "pretraining skipped" in accepted.stdout
+
+
+@pytest.mark.parametrize("script", ["online_traj_skill.py", "supe.py"])
+def test_a_resumed_skill_run_stays_on_the_ant_its_data_picked(script, tmp_path):
+    # online, these runs read no data (supe.py: --offline-ratio 0): the checkpoint keeps the ant
+    write_d4rl_frame_file(tmp_path / "d4rl.hdf5")
+    no_offline_data = ["--offline-ratio", 0] if script == "supe.py" else []
+    args = [
+        "--env",
+        "antmaze-tiny-v0",
+        "--dataset-path",
+        tmp_path / "d4rl.hdf5",
+        *SKILL_TINY,
+        *no_offline_data,
+    ]
+    check_resume_at_an_episode_end(script, args, tmp_path)
 
 
 # AntMaze ultra: TAP's 12 x 16 maze (SUPE's wilcoxsonm21/d4rl ULTRA_MAZE_TEST*), on the D4RL ant only
