@@ -26,6 +26,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass
 from typing import Literal, Optional
@@ -400,14 +401,25 @@ if __name__ == "__main__":
         env, episodes = collect(args, task)
         spaces, summary = dict(env=env.spec, eval_env=make_eval_env_spec(task)), ""
         algorithm = "BFS waypoint planner + PD"
-    dataset = minari.create_dataset_from_buffers(
-        dataset_id,
-        episodes,
-        algorithm_name=algorithm,
-        description=f"{args}",
-        requirements=[f"gymnasium-robotics=={importlib.metadata.version('gymnasium-robotics')}"],
-        **spaces,
+    made_by = dict(
+        author="tools/make_maze_dataset.py",
+        author_email="-",
+        code_permalink="tools/make_maze_dataset.py",
     )
+    with warnings.catch_warnings():
+        # the D4RL ant has no registered env spec to store: Minari warns that it has none
+        warnings.filterwarnings("ignore", message="(`eval_env` is set to None|env_spec is None)")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id,
+            episodes,
+            algorithm_name=algorithm,
+            description=f"{args}",
+            requirements=[
+                f"gymnasium-robotics=={importlib.metadata.version('gymnasium-robotics')}"
+            ],
+            **made_by,
+            **spaces,
+        )
     print(f"wrote {dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps:,} steps")
     # the scripts find it by its id under the same root (benchmark/*.sh use Minari's default too)
     print(
