@@ -13,9 +13,10 @@ import tasks  # noqa: E402  (the repository is on sys.path via conftest)
 
 
 def make_dataset(dataset_id, seed, tmp_path):
-    result = subprocess.run([sys.executable, str(REPO / "tools" / "make_maze_dataset.py"), "--env", "pointmaze-umaze-v2", "--num-steps",
-                    "2500", "--episode-length", "1000", "--seed", str(seed), "--dataset-id", dataset_id], check=True,
-                   cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
+    flags = ["--env", "pointmaze-umaze-v2", "--num-steps", "2500", "--episode-length", "1000", "--seed", str(seed),
+             "--dataset-id", dataset_id]  # fmt: skip
+    result = subprocess.run([sys.executable, str(REPO / "tools" / "make_maze_dataset.py"), *flags], check=True,
+                            cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
     assert "Warning" not in result.stderr, result.stderr  # Minari's metadata warnings included
     task = tasks.TASKS["pointmaze-umaze-v2"]
     return tasks.load_dataset(task, tasks.make_env(task), dataset_id)[0]
