@@ -22,7 +22,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tasks import episode_seed, episode_success, fail
 
 # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
-CHECKPOINT_FORMAT = 3
+CHECKPOINT_FORMAT = 4
 # flags a resumed run may change: they do not alter what the run computes
 RESUME_MAY_DIFFER = set(
     "resume total_timesteps checkpoint_frequency track wandb_project_name wandb_entity capture_video"

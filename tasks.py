@@ -213,16 +213,27 @@ class D4RLAntMaze(AntEnv):
     with `goal_per_env` drawn once as in its v0 envs (ultra)."""
 
     def __init__(self, maze_map, continuing=False, goal_per_env=False, render_mode=None):
-        tree, cells = ElementTree.parse(AntEnv.xml_file), {}
+        tree = ElementTree.parse(AntEnv.xml_file)
+        cells = {}  # the centre of each kind of cell: 1 (a wall), "r" (start), "g" (goal)
         for i, row in enumerate(maze_map):
             for j, cell in enumerate(row):
                 cells[cell] = np.array([4.0 * j - 4, 4.0 * i - 4])
-                if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks
-                    wall = dict(pos=f"{4 * j - 4} {4 * i - 4} 1", size="2 2 1", material="wall")
-                    wall.update(type="box", contype="1", conaffinity="1")
-                    ElementTree.SubElement(tree.find(".//worldbody"), "geom", **wall)
-        self.start_xy, self.goal_cell_xy = cells.get("r", np.zeros(2)), cells.get("g")
-        self.goal, self.goal_per_env, self.continuing = self.goal_cell_xy, goal_per_env, continuing
+                if cell == 1:  # D4RL's walls: 4 x 4 x 2 m blocks that collide with the ant
+                    ElementTree.SubElement(
+                        tree.find(".//worldbody"),
+                        "geom",
+                        type="box",
+                        pos=f"{4 * j - 4} {4 * i - 4} 1",
+                        size="2 2 1",
+                        material="wall",
+                        contype="1",
+                        conaffinity="1",
+                    )
+        self.start_xy = cells.get("r", np.zeros(2))
+        self.goal_cell_xy = cells.get("g")
+        self.goal = self.goal_cell_xy
+        self.continuing = continuing
+        self.goal_per_env = goal_per_env
         if goal_per_env and self.goal_cell_xy is not None:
             # D4RL's v0 envs draw it in the constructor from numpy's global generator, which the
             # scripts seed before they build their envs: the training and the evaluation env each
@@ -231,12 +242,20 @@ class D4RLAntMaze(AntEnv):
             self.goal = (
                 self.goal_cell_xy + np.random.uniform(0, 1, 2) + np.random.uniform(0, 0.5, 2)
             )
-        # MuJoCo reads the file once, to compile the model; renders at MuJoCo's default 480 x 480
+        # MuJoCo reads the file once, to compile the model; videos keep gymnasium's 480 x 480
+        # (AntEnv's own default is 200 x 200)
         with tempfile.TemporaryDirectory() as folder:
-            tree.write(os.path.join(folder, "ant_maze.xml"))
-            super().__init__(
-                os.path.join(folder, "ant_maze.xml"), render_mode=render_mode, width=480, height=480
-            )
+            xml_path = os.path.join(folder, "ant_maze.xml")
+            tree.write(xml_path)
+            super().__init__(xml_path, render_mode=render_mode, width=480, height=480)
+
+    # copied and pickled attribute by attribute, as a MujocoEnv: AntEnv's EzPickle would rebuild it
+    # from AntEnv's own arguments (a temporary file that is gone), and redraw a goal_per_env goal
+    def __getstate__(self):
+        return self.__dict__.copy()
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
     def step(self, action):
         obs = super().step(action)[0]

@@ -2,8 +2,10 @@
 frame, goal and success radius, and D4RL-frame data (D4RL .hdf5, OGBench .npz) that picks this ant by itself; AntMaze
 ultra (TAP's maze, SUPE's goals) with TAP's .hdf5 layout and the data made here."""
 
+import copy
 import dataclasses
 import os
+import pickle
 import subprocess
 
 import gymnasium as gym
@@ -45,6 +47,36 @@ def test_physics_is_the_d4rl_ant():
         model.geom_solimp[ant_geoms, :3], np.tile([0.8, 0.8, 0.01], (len(ant_geoms), 1))
     )
     assert env.action_space.shape == (8,) and env.observation_space.shape == (29,)
+
+
+def test_a_seeded_episode_is_pinned_and_the_walls_collide():
+    # made with the class built from OGBench's ant.xml by hand, before it subclassed OGBench's AntEnv
+    env = tasks.make_env(d4rl_task("antmaze-medium-diverse-v2"))
+    obs, _ = env.reset(seed=7)
+    for t in range(50):
+        obs, *_ = env.step(np.sin(np.arange(8) + 0.3 * t))
+    pinned = [-1.0489541292, -0.2931870818, 0.5120375752, 0.5741431713, -0.0620776303, -0.0807451308,
+              -0.8123953342, -0.1910238266]  # fmt: skip
+    np.testing.assert_allclose(obs[:8], pinned, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(env.unwrapped.goal, [20.6378751076, 20.5027704482], rtol=1e-9)
+    model = env.unwrapped.model
+    walls = [i for i in range(model.ngeom) if model.geom_size[i][2] == 1]
+    # the ant's geoms have conaffinity 0 (OGBench's default): a wall must set both to collide
+    wall_cells = sum(
+        cell == 1 for row in tasks.TASKS["antmaze-medium-diverse-v2"].maze_map for cell in row
+    )
+    assert len(walls) == wall_cells and all(model.geom_contype[walls] == 1)
+    assert all(model.geom_conaffinity[walls] == 1)
+
+
+def test_the_d4rl_ant_copies_and_pickles_whole():
+    np.random.seed(3)
+    env = tasks.D4RLAntMaze(tasks.TASKS["antmaze-ultra-diverse-v0"].maze_map, goal_per_env=True)
+    env.reset(seed=1)
+    for copied in (copy.deepcopy(env), pickle.loads(pickle.dumps(env))):
+        assert np.array_equal(copied.goal, env.goal) and copied.model.ngeom == env.model.ngeom
+        action = np.full(8, 0.3)
+        assert np.array_equal(copied.step(action)[0], copy.deepcopy(env).step(action)[0])
 
 
 def test_observation_frame_goal_and_success_radius_are_d4rls():
@@ -224,17 +256,23 @@ def test_skills_made_on_the_d4rl_ant_stay_with_it(tmp_path):
     assert "pretraining skipped" in accepted.stdout
 
 
-@pytest.mark.parametrize("script", ["online_traj_skill.py", "supe.py"])
+HILP_TINY = ["--offline-steps", 40, "--hilp-log-frequency", 20, "--hilp-batch-size", 64, "--hilp-hidden-dim", 16,
+             *SKILL_TINY[8:]]  # fmt: skip
+
+
+@pytest.mark.parametrize("script", ["online_traj_skill.py", "supe.py", "hilp_offline.py"])
 def test_a_resumed_skill_run_stays_on_the_ant_its_data_picked(script, tmp_path):
-    # online, these runs read no data (supe.py: --offline-ratio 0): the checkpoint keeps the ant
+    # online, these runs read no data (supe.py and hilp_offline.py: --offline-ratio 0): the
+    # checkpoint keeps the ant
     write_d4rl_frame_file(tmp_path / "d4rl.hdf5")
-    no_offline_data = ["--offline-ratio", 0] if script == "supe.py" else []
+    tiny = HILP_TINY if script == "hilp_offline.py" else SKILL_TINY
+    no_offline_data = ["--offline-ratio", 0] if script != "online_traj_skill.py" else []
     args = [
         "--env",
         "antmaze-tiny-v0",
         "--dataset-path",
         tmp_path / "d4rl.hdf5",
-        *SKILL_TINY,
+        *tiny,
         *no_offline_data,
     ]
     check_resume_at_an_episode_end(script, args, tmp_path)
