@@ -1,19 +1,19 @@
 """What the default checkpoint interval costs: the time to write one online checkpoint, against the
-time of the env steps between two checkpoints, at the paper's configuration (10 critics of 3x256,
-UTD 20) on the D4RL ant's sizes.
+time of the update calls between two checkpoints, on the D4RL ant's sizes.
 
     OMP_NUM_THREADS=1 python benchmark/checkpoint_cost.py --out docs/benchmarks/checkpoint_cost.md
 
 A checkpoint holds the networks, their optimizers and the online buffer, so its cost grows with the
-buffer: it is timed at several fills, up to the whole 1M-step run. The script's own classes
-(RLPDAgent, RND, RewardModel, ReplayBuffer) are built as its main block builds them, and the state
-is the one its `checkpoint_state` writes. The time between checkpoints counts only the agent's
-update calls (the labels, the env and the rest of the step come on top), so the share it reports is
-an upper bound.
+buffer: it is timed at several fills, up to a whole 1M-step run. The script's own classes
+(RLPDAgent, RND, RewardModel, ReplayBuffer, and supe.py's SkillVAE) are built as its main block
+builds them, and the state is the one its `checkpoint_state` writes. The update calls run as
+`--compile auto` runs them in a run of that length (compiled). The time between checkpoints counts
+only those calls; the labels, the env and the rest of each step add to it, so the share is, if
+anything, smaller in a run. Measured on a CPU only: on a GPU the updates are much faster and the
+share larger.
 """
 
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -27,6 +27,8 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task and run modules the scripts import
+from vs_jax import cpu_description  # noqa: E402  (the CPU's model and ISA flags)
+
 import experiment  # noqa: E402
 import tasks  # noqa: E402
 
@@ -34,7 +36,7 @@ OBS_DIM, ACTION_DIM = 29, 8  # the D4RL ant
 
 
 # the paper's networks, and the small ones of the CPU sweeps (benchmark/antmaze_cpu.sh)
-CONFIGS = {"paper": {}, "sweep": dict(hidden_dim=64, utd_ratio=2)}
+CONFIGS = {"paper": {}, "sweep": dict(hidden_dim=64, utd_ratio=2, vae_hidden_dim=128)}
 
 
 @dataclass
@@ -61,8 +63,9 @@ def script_definitions(name):
     return module
 
 
-def online_state(script, args, action_dim, rows):
-    """What the script's checkpoint_state writes in the online phase, with `rows` in the buffer."""
+def online_state(script, args, action_dim, rows, loss_fns):
+    """What the script's checkpoint_state writes in the online phase, with `rows` in the buffer, and
+    one update call."""
     agent = script.RLPDAgent(
         OBS_DIM, action_dim, args.hidden_dim, args.num_qs, args.init_temperature
     )
@@ -78,7 +81,6 @@ def online_state(script, args, action_dim, rows):
         tensor.normal_()
     buffer.size = rows
     # one update, so that every optimizer holds its moments as in a run
-    loss_fns = script.compile_loss_fns("no", update_calls=1)
     online = buffer.sample(args.utd_ratio * args.batch_size)
     batch = script.interleave(None, online, args.utd_ratio)
     script.rlpd_update(agent, optimizers, batch, args, loss_fns)
@@ -86,8 +88,13 @@ def online_state(script, args, action_dim, rows):
     rnd.error(online.observations, online.actions).mean().backward()
     optimizers["rnd"].step()
 
+    modules = dict(agent=agent, rnd=rnd, reward_model=reward_model)
+    if hasattr(script, "SkillVAE"):  # supe.py's online checkpoint holds its skills too
+        horizon = args.skill_horizon
+        vae = script.SkillVAE(OBS_DIM, ACTION_DIM, args.vae_hidden_dim, args.skill_dim, horizon)
+        modules["vae"] = vae
+
     def state():
-        modules = dict(agent=agent, rnd=rnd, reward_model=reward_model)
         return {
             "script": script.__name__ + ".py",
             "args": vars(args),
@@ -103,6 +110,7 @@ def online_state(script, args, action_dim, rows):
             "first_goal_step": None,
             "last_eval_success": 0.0,
             "visited_cells": [],
+            "ant": "d4rl",
         }
 
     def update():
@@ -118,46 +126,48 @@ if __name__ == "__main__":
     if options.out and not os.path.isdir(os.path.dirname(os.path.abspath(options.out))):
         raise SystemExit(f"error: --out {options.out}: its folder does not exist")
     torch.manual_seed(0)
-    cpu = platform.processor() or platform.machine()
-    if os.path.exists("/proc/cpuinfo"):  # the model name alone can be as vague as "AMD EPYC"
-        with open("/proc/cpuinfo") as file:
-            info = dict(line.split(":", 1) for line in file.read().split("\n\n")[0].splitlines())
-        info = {key.strip(): value.strip() for key, value in info.items()}
-        avx512 = "with" if "avx512f" in info.get("flags", "").split() else "without"
-        cpu = f"{info['model name']} (family {info['cpu family']} model {info['model']}, {avx512} AVX-512)"
+    cpu = cpu_description()
     threads = torch.get_num_threads()
     lines = [
         f"# The cost of the default checkpoint interval (10,000 env steps), {options.config} configuration",
         "",
         f"`OMP_NUM_THREADS={threads} python benchmark/checkpoint_cost.py {' '.join(sys.argv[1:])}` on"
         f" {cpu}, {threads} thread(s), writing to a temporary folder on the local disk. The update"
-        f" time is the mean of {options.updates} calls.",
+        f" time is the mean of {options.updates} calls, compiled (the first call, which compiles,"
+        " not counted).",
         "",
         "| script | buffer rows | checkpoint | write time | updates per 10k env steps | their time |"
         " checkpoint share |",
         "|-|-|-|-|-|-|-|",
     ]
-    # ExPLORe updates once per env step over actions; SUPE once per 4-step skill over 8-dim latents
-    for name, env_steps_per_update, action_dim in [
-        ("explore_baseline.py", 1, ACTION_DIM),
-        ("supe.py", 4, None),
-    ]:
+    for name in ("explore_baseline.py", "supe.py"):
         script = script_definitions(name)
         # the paper's AntMaze run: its domain's settings, the scripts' target entropy
-        args = script.Args(env_id="antmaze-medium-diverse-v2", **CONFIGS[options.config])
+        fields = script.Args.__dataclass_fields__
+        config = {key: value for key, value in CONFIGS[options.config].items() if key in fields}
+        args = script.Args(env_id="antmaze-medium-diverse-v2", **config)
         tasks.resolve_task(args)
-        action_dim = action_dim or args.skill_dim
+        # ExPLORe updates once per env step over actions; SUPE's high level makes
+        # --updates-per-step calls per skill of --skill-horizon env steps, over its skills
+        if name == "supe.py":
+            action_dim, env_steps_per_row = args.skill_dim, args.skill_horizon
+            updates_between = 10_000 // args.skill_horizon * args.updates_per_step
+        else:
+            action_dim, env_steps_per_row, updates_between = ACTION_DIM, 1, 10_000
         args.target_entropy = -action_dim / 2
-        updates_between = 10_000 // env_steps_per_update
-        for rows in sorted(options.buffer_rows):
-            # SUPE's buffer holds a row per skill: a quarter of the env steps
-            rows = max(rows // env_steps_per_update, 1)
-            state, update = online_state(script, args, action_dim, rows)
-            update()
-            start = time.perf_counter()
-            for _ in range(options.updates):
+        # as --compile auto compiles a run of this length
+        loss_fns = script.compile_loss_fns("auto", args.total_timesteps)
+        update_time = None
+        for env_steps in sorted(options.buffer_rows):
+            # SUPE's buffer holds a row per skill
+            rows = max(env_steps // env_steps_per_row, 1)
+            state, update = online_state(script, args, action_dim, rows, loss_fns)
+            if update_time is None:  # the same networks at every fill: timed once
                 update()
-            update_time = (time.perf_counter() - start) / options.updates
+                start = time.perf_counter()
+                for _ in range(options.updates):
+                    update()
+                update_time = (time.perf_counter() - start) / options.updates
             with tempfile.TemporaryDirectory() as folder:
                 path = os.path.join(folder, "checkpoint.pt")
                 start = time.perf_counter()
