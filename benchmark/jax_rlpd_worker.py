@@ -297,17 +297,27 @@ def train_state(module, key, *inputs):
     )
 
 
+def refuse(message):
+    """One line and exit code 2, as the repository's scripts do."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def main():
     if sys.argv[1:] != ["worker", "scan"]:
-        raise SystemExit(
-            "usage: python jax_rlpd_worker.py worker scan  (sizes from UTD, BATCH, WORKLOAD, NUM_MIN_QS)"
+        refuse(
+            "usage: python jax_rlpd_worker.py worker scan (sizes from UTD, BATCH, WORKLOAD, NUM_MIN_QS)"
         )
-    utd, batch_size = int(os.environ.get("UTD", 20)), int(os.environ.get("BATCH", 256))
-    num_min_qs, workload = int(os.environ.get("NUM_MIN_QS", 1)), os.environ.get("WORKLOAD", "all")
-    if not 1 <= num_min_qs <= NUM_QS or batch_size % 2 or workload not in ("all", "update"):
-        raise SystemExit(
-            f"error: NUM_MIN_QS must be 1-{NUM_QS}, BATCH even, WORKLOAD all or update"
-        )
+    try:
+        utd, batch_size = int(os.environ.get("UTD", 20)), int(os.environ.get("BATCH", 256))
+        num_min_qs = int(os.environ.get("NUM_MIN_QS", 1))
+    except ValueError as error:
+        refuse(f"UTD, BATCH and NUM_MIN_QS must be integers ({error})")
+    workload = os.environ.get("WORKLOAD", "all")
+    if utd < 1 or batch_size < 2 or batch_size % 2 or not 1 <= num_min_qs <= NUM_QS:
+        refuse(f"UTD must be >= 1, BATCH even and >= 2, NUM_MIN_QS 1-{NUM_QS}")
+    if workload not in ("all", "update"):
+        refuse(f"WORKLOAD must be all or update, not {workload!r}")
     rows = utd * batch_size
     half = rows // 2
 
@@ -381,7 +391,10 @@ def main():
     )
     pieces.update(rnd_update=time_rnd_update, sample=time_sample)
     if os.environ.get("END_TO_END") == "1":
-        from ogbench.locomaze.ant import AntEnv
+        try:
+            from ogbench.locomaze.ant import AntEnv
+        except ImportError as missing:
+            refuse(f"{missing}: END_TO_END=1 steps OGBench's ant; install ogbench in this venv")
 
         env = AntEnv(render_mode=None)
         live = {"obs": env.reset(seed=0)[0], "step": 0, "index": 0}

@@ -169,8 +169,21 @@ def update_vae(state, key, observations, actions, skill_dim):
     return state.apply_gradients(grads=grads), key, info
 
 
+def refuse(message):
+    """One line and exit code 2, as the repository's scripts do."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def main():
-    sizes = {name: int(os.environ.get(name, default)) for name, default in SIZES.items()}
+    if sys.argv[1:]:
+        refuse(f"jax_vae_worker.py takes no arguments (sizes come from {', '.join(SIZES)})")
+    try:
+        sizes = {name: int(os.environ.get(name, default)) for name, default in SIZES.items()}
+    except ValueError as error:
+        refuse(f"the sizes {', '.join(SIZES)} must be integers ({error})")
+    if min(sizes.values()) < 1:
+        refuse(f"the sizes must be positive: {sizes}")
     obs_dim, action_dim, horizon, batch = (
         sizes["OBS_DIM"],
         sizes["ACTION_DIM"],

@@ -12,7 +12,7 @@ load.
 A ratio is a torch block's median over the JAX block's median of the same round; the table gives the median over rounds
 (the first round dropped) with its range. `--end-to-end` adds `env_step`, one whole ExPLORe env step on each side as
 its loop runs it (an action from the actor, a step of OGBench's ant, the buffer write, then every learning piece):
-the ratio a user sees, up to logging.
+the ratio a user sees during training (logging and evaluation episodes left out).
 
     python benchmark/vs_jax.py --jax-python JAXVENV/bin/python --jax-worker benchmark/jax_rlpd_worker.py --threads 1 --utd 2 20
 
@@ -261,7 +261,7 @@ def campaign(args, utd):
             f"UTD {utd}: the torch {variant} worker is ready after {time.time() - started:.0f} s",
             flush=True,
         )
-    pieces = PIECES + [END_TO_END] * args.end_to_end
+    pieces = PIECES + ([END_TO_END] if args.end_to_end else [])
     blocks = {(worker.name, piece): [] for worker in workers for piece in pieces}
     for round_index in range(args.rounds):
         shift = round_index % len(workers)
@@ -342,7 +342,7 @@ def driver(args):
         "|-|-|-|" + "-|-|" * len(args.variants),
     ]
     for utd in args.utd:
-        for piece in PIECES + [STEP, SUPE_STEP] + [END_TO_END] * args.end_to_end:
+        for piece in PIECES + [STEP, SUPE_STEP] + ([END_TO_END] if args.end_to_end else []):
             cells = {
                 row["worker"]: row for row in rows if row["utd"] == utd and row["piece"] == piece
             }

@@ -401,6 +401,11 @@ if __name__ == "__main__":
         env, episodes = collect(args, task)
         spaces, summary = dict(env=env.spec, eval_env=make_eval_env_spec(task)), ""
         algorithm = "BFS waypoint planner + PD"
+    # the libraries the data's env comes from: the D4RL ant is OGBench's
+    libraries = (
+        ["gymnasium-robotics", "ogbench"] if task.domain == "antmaze" else ["gymnasium-robotics"]
+    )
+    requirements = [f"{name}=={importlib.metadata.version(name)}" for name in libraries]
     made_by = dict(
         author="tools/make_maze_dataset.py",
         author_email="-",
@@ -414,9 +419,7 @@ if __name__ == "__main__":
             episodes,
             algorithm_name=algorithm,
             description=f"{args}",
-            requirements=[
-                f"gymnasium-robotics=={importlib.metadata.version('gymnasium-robotics')}"
-            ],
+            requirements=requirements,
             **made_by,
             **spaces,
         )
