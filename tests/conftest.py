@@ -3,6 +3,7 @@
 import importlib.util
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -202,6 +203,12 @@ def check_resume_at_an_episode_end(script, args, tmp_path):
         200 in [s for s, _ in full[tag]] for tag in ("eval/success_rate", "charts/episodic_return")
     )
     assert resume_in_place(script, args, full_dir, tmp_path / "resumed") == full
+
+
+def sigint_as_in_a_terminal():
+    """preexec_fn of a child that a test interrupts with SIGINT: a background job of a shell script
+    (`pytest ... &`, as CI may run) starts with SIGINT ignored, and every child inherits that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def only_run(cwd):

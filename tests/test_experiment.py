@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
-from conftest import REPO, SKILL_TINY
+from conftest import REPO, SKILL_TINY, sigint_as_in_a_terminal
 
 import experiment  # noqa: E402  (the repository is on sys.path via conftest)
 
@@ -128,6 +128,7 @@ def test_an_interrupted_run_ends_in_one_line_that_resumes_it(case, datasets, tmp
         stderr=subprocess.PIPE,
         text=True,
         env=environment,
+        preexec_fn=sigint_as_in_a_terminal,
     )
     deadline = time.time() + 300
     while (

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, sigint_as_in_a_terminal
 
 TOOL = REPO / "tools" / "make_ogbench_dataset.py"
 # 2 training episodes and 1 validation episode of 151 rows: 453 steps, a few subtasks of about 90 steps each
@@ -129,7 +129,7 @@ def test_an_interrupted_run_resumes_to_the_same_files(cube_single, tmp_path):
     folder, _ = cube_single
     flags = ["--env", "cube-single-play-v0", *SMALL, "--dataset-dir", str(tmp_path)]
     environment = dict(os.environ, OMP_NUM_THREADS="1")
-    process = subprocess.Popen([sys.executable, str(TOOL), *flags], env=environment,
+    process = subprocess.Popen([sys.executable, str(TOOL), *flags], env=environment, preexec_fn=sigint_as_in_a_terminal,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     partial = tmp_path / "cube-single-play-v0.partial"
     deadline = time.time() + 60
