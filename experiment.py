@@ -7,6 +7,7 @@ Checkpoints and skill files hold tensors and plain Python values only, and are r
 a file handed to --resume or --skill-checkpoint cannot run code.
 """
 
+import dataclasses
 import importlib.metadata
 import importlib.util
 import os
@@ -19,7 +20,7 @@ import numpy as np
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from tasks import episode_seed, episode_success, fail
+from tasks import episode_seed, episode_success, fail, make_env
 
 # bumped whenever the saved state changes: an older checkpoint is refused by name, not by KeyError
 CHECKPOINT_FORMAT = 4
@@ -145,6 +146,15 @@ def load_checkpoint(path, script, args):
         hint = "resume with the original run's flags"
         fail(f"checkpoint {path} was made with other flags: {'; '.join(changes)}; {hint}")
     return checkpoint
+
+
+def on_the_checkpoints_ant(task, env, resumed):
+    """The task and env a resumed run goes on with: on the ant its checkpoint names, which its data
+    picked (an online resume of a skill script may read no data that would pick it again)."""
+    if resumed.get("ant", task.ant) == task.ant:
+        return task, env
+    task = dataclasses.replace(task, ant=resumed["ant"])
+    return task, make_env(task)
 
 
 def open_run(args, run_name, resuming, purge_step, device):

@@ -9,7 +9,6 @@ Docs: docs/online_traj_skill.md
 Usage: python online_traj_skill.py --env antmaze-large-diverse-v2
 """
 
-import dataclasses
 import os
 import random
 import time
@@ -668,12 +667,9 @@ if __name__ == "__main__":
         args.target_entropy = -args.skill_dim / 2
     resumed = experiment.load_checkpoint(args.resume, os.path.basename(__file__), args)
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    if resumed:  # a resumed run goes on in its own folder
+    if resumed:  # a resumed run goes on in its own folder, on the ant its data picked
         run_name = resumed["run_name"]
-        # and on the ant its data picked: online, it may read no data
-        if resumed.get("ant", task.ant) != task.ant:
-            task = dataclasses.replace(task, ant=resumed["ant"])
-            env = tasks.make_env(task)
+        task, env = experiment.on_the_checkpoints_ant(task, env, resumed)
 
     # ALGO LOGIC: offline phase, the skills (the only use of the offline data in this baseline)
     vae = SkillVAE(obs_dim, action_dim, args.vae_hidden_dim, args.skill_dim, args.skill_horizon)

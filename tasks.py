@@ -51,10 +51,14 @@ class Task:
     goal_per_env: bool = False
 
 
+def _maze(rows):
+    """A maze written as strings of 0 and 1 (1: wall), top row first, as a tuple of int tuples."""
+    return tuple(tuple(int(cell) for cell in row) for row in rows)
+
+
 # TAP's 12 x 16 maze: ULTRA_MAZE_TEST of SUPE's d4rl fork (wilcoxsonm21/d4rl) without "r" and "g"
-ULTRA_MAZE = tuple(
-    tuple(int(cell) for cell in row)
-    for row in (
+ULTRA_MAZE = _maze(
+    (
         "1111111111111111",
         "1000000010000001",
         "1011101010110101",
@@ -632,9 +636,8 @@ OGBENCH_NAMES = (
     "cube-{single,double,triple}-play and scene-play, each as <name>-singletask[-task{1..5}]-v0"
 )
 # ogbench/locomaze/maze.py's giant maze, rows top to bottom (1: wall)
-GIANT_MAZE = tuple(
-    tuple(int(cell) for cell in row)
-    for row in (
+GIANT_MAZE = _maze(
+    (
         "1111111111111111",
         "1010000001100001",
         "1010110101001101",
