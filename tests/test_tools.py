@@ -353,6 +353,76 @@ def test_a_report_into_an_earlier_reports_folder_leaves_none_of_its_stale_output
     assert not (out / "coverage.md").exists() and (out / "task-b.png").exists()
 
 
+def test_a_report_with_an_earlier_reports_runs_is_the_report_of_all_of_them(tmp_path):
+    """More seeds for a sweep whose first runs' folders are gone: its earlier report's runs.csv and summary.csv stand
+    in for them, and give what the runs themselves give."""
+    report = [sys.executable, str(REPO / "tools" / "report.py"), "--bootstrap", "100"]
+    runs = {  # (method, seed): eval successes at env steps 0..3000, first goal (None: never), coverage
+        ("A", 1): ([0, 0.2, 0.7, 1.0], 900, [0, 0.3, 0.6, 0.9]),
+        ("A", 2): ([0, 0, 0.5, 0.8], 1900, [0, 0.2, 0.5, 0.7]),
+        ("B", 1): ([0, 0, 0, 0.1], None, [0, 0.1, 0.2, 0.2]),
+        ("B", 2): ([0, 0, 0.3, 0.2], 2500, [0, 0.1, 0.3, 0.4]),
+        ("A", 3): ([0, 0.6, 0.9, 1.0], 700, [0, 0.4, 0.8, 1.0]),
+        ("B", 3): ([0, 0.1, 0.1, 0.5], 2100, [0, 0.2, 0.2, 0.5]),
+    }
+    for (method, seed), (success, goal, coverage) in runs.items():
+        for sweep in ("all", "first" if seed < 3 else "more"):
+            folder = tmp_path / sweep / method / "maze" / f"seed{seed}"
+            write_fake_run(folder, success, goal, coverage=coverage)
+    for sweep, extra in [
+        ("all", []),
+        ("first", []),
+        ("more", ["--earlier", str(tmp_path / "out_first")]),
+    ]:
+        command = [
+            *report,
+            "--sweep",
+            str(tmp_path / sweep),
+            "--out",
+            str(tmp_path / f"out_{sweep}"),
+            *extra,
+        ]
+        subprocess.run(command, check=True, capture_output=True)
+    whole, joined = tmp_path / "out_all", tmp_path / "out_more"
+    for name in ("summary.csv", "runs.csv"):
+        assert sorted((joined / name).read_text().splitlines()) == sorted(
+            (whole / name).read_text().splitlines()
+        )
+    for name in ("first_goal.md", "coverage.md", "aggregate.md", "probability_of_improvement.md"):
+        # the same tables; only the status line differs, which names where the runs came from
+        assert (joined / name).read_text().split("\n", 1)[1] == (whole / name).read_text().split(
+            "\n", 1
+        )[1]
+    assert (
+        f"6 runs; code: as in {tmp_path}/out_first/first_goal.md (4 runs)"
+        in (joined / "first_goal.md").read_text()
+    )
+    # a run in both places, or an earlier report that this one would overwrite: refused, nothing written
+    for extra, message in [
+        (["--sweep", str(tmp_path / "all")], "A on maze, seed 1, is in"),
+        (["--out", str(tmp_path / "out_first")], "it is the --out folder"),
+    ]:
+        before = sorted(path.stat().st_mtime for path in (tmp_path / "out_first").iterdir())
+        command = [
+            *report,
+            "--sweep",
+            str(tmp_path / "more"),
+            "--out",
+            str(tmp_path / "refused"),
+            "--earlier",
+            str(tmp_path / "out_first"),
+            *extra,
+        ]
+        refused = subprocess.run(command, capture_output=True, text=True)
+        assert (
+            refused.returncode != 0
+            and message in refused.stderr
+            and "Traceback" not in refused.stderr
+        )
+        assert not (tmp_path / "refused").exists()
+        assert sorted(path.stat().st_mtime for path in (tmp_path / "out_first").iterdir()) == before
+
+
 def write_summary(path, rows):
     header = "method,task,seed,final_success,mean_success,first_goal_env_step,env_steps"
     path.write_text(

@@ -2,6 +2,7 @@
 
     python tools/report.py --sweep runs/sweep --out docs/results/pointmaze_cpu
     python tools/report.py --summary docs/results/pointmaze_cpu/summary.csv --out docs/results/pointmaze_cpu
+    python tools/report.py --sweep runs/sweep --earlier docs/results/sweep_seeds1-3 --out docs/results/sweep
 
 From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 - <task>.png: eval success rate vs env steps per method, mean over seeds with a 95% bootstrap CI band;
@@ -25,6 +26,11 @@ the curves, first_goal.md, coverage.md and runs.csv need the runs. A summary.csv
 it came from. The aggregate markdown files start with the command that wrote them. No number is edited by hand.
 A report into a folder that holds an earlier report removes what that one wrote and this one does not rewrite (the
 curves of tasks no longer in the sweep, coverage outputs), so no file there describes another sweep.
+
+--earlier adds the runs of earlier reports, read from their runs.csv and summary.csv, to the sweep's: a sweep that goes
+on with more seeds after its first runs' folders are gone is reported whole. The status line names such runs' code as
+"as in <folder>/first_goal.md", whose status line names their commits. A run (method, task, seed) in two places is
+refused.
 
 rliable scores a method as a runs x tasks matrix, so each of its tasks needs as many seeds: a method whose tasks have
 uneven seed counts is scored on each task's lowest-numbered seeds, as many as its scored task with the fewest, and the
@@ -73,6 +79,9 @@ class Args:
     """seed of every bootstrap: the curves', first-goal and coverage CIs and rliable's"""
     include_unfinished: bool = False
     """also report runs that have not finished (no `done` marker from tools/benchmark.py), with their curves so far"""
+    earlier: tuple[str, ...] = ()
+    """folders of earlier reports (their runs.csv and summary.csv) whose runs join the sweep's: more seeds for a sweep
+    whose first runs' folders are gone"""
 
 
 def read_scalars(run_dir):
@@ -127,6 +136,41 @@ def load_sweep(sweep, include_unfinished=False):
             "code": set(Path(code_file).read_text().split("\n")[:-1]) if os.path.exists(code_file) else set(),
         })  # fmt: skip
     return results, unfinished
+
+
+def load_earlier_report(folder):
+    """{(method, task): [run summary, ...]} as load_sweep gives, from the runs.csv and summary.csv of an earlier report."""
+    summary = {
+        (row["method"], row["task"], row["seed"]): row
+        for row in read_summary(f"{folder}/summary.csv")
+    }
+    if not os.path.isfile(f"{folder}/runs.csv"):
+        raise SystemExit(
+            f"error: no {folder}/runs.csv: --earlier takes the folder of a report made from a sweep"
+        )
+    curves = {}
+    with open(f"{folder}/runs.csv", newline="") as file:
+        for row in csv.DictReader(file):
+            key = (row["method"], row["task"], int(row["seed"]))
+            coverage = float(row["coverage"]) if row["coverage"] else np.nan
+            curves.setdefault(key, []).append(
+                (int(row["env_step"]), float(row["eval_success_rate"]), coverage)
+            )
+    if set(curves) != set(summary):
+        raise SystemExit(
+            f"error: {folder}/runs.csv and summary.csv list different runs: not one report's files"
+        )
+    results = {}
+    for (method, task, seed), points in curves.items():
+        steps, success, coverage = map(np.array, zip(*points))
+        results.setdefault((method, task), []).append({
+            "method": method, "task": task, "seed": seed, "steps": steps, "success": success,
+            "first_goal": summary[method, task, seed]["first_goal_env_step"],
+            "length": summary[method, task, seed]["env_steps"],
+            "coverage": None if np.isnan(coverage).all() else coverage,
+            "code": {f"as in {folder}/first_goal.md"},  # the earlier report names the commits that made them
+        })  # fmt: skip
+    return results
 
 
 def bootstrap_mean_ci(values, resamples, rng):
@@ -499,6 +543,17 @@ def report_sweep(args, rng):
     """The outputs that need the runs: curves, first_goal.md, runs.csv and summary.csv; returns (summary rows, status,
     first-goal table)."""
     results, unfinished = load_sweep(args.sweep, args.include_unfinished)
+    for folder in args.earlier:
+        for key, runs in load_earlier_report(folder).items():
+            seeds = {run["seed"] for run in results.get(key, [])}
+            repeated = sorted(seeds & {run["seed"] for run in runs})
+            if repeated:
+                raise SystemExit(f"error: {key[0]} on {key[1]}, seed {repeated[0]}, is in {args.sweep} and in "
+                                 f"{folder}: a run joins a report once")  # fmt: skip
+            results.setdefault(key, []).extend(runs)
+    # seed order, wherever a run came from: the bootstraps resample in it
+    for runs in results.values():
+        runs.sort(key=lambda run: run["seed"])
     if not results:
         raise SystemExit(
             f"error: no finished runs under {args.sweep}/<method>/<task>/seed<k>/ (--include-unfinished: runs in progress)"
@@ -588,6 +643,18 @@ if __name__ == "__main__":
             file=sys.stderr,
         )
         sys.exit(2)
+    for folder in args.earlier:
+        if args.summary or os.path.abspath(folder) == os.path.abspath(args.out):
+            clash = (
+                "--summary rebuilds from one file"
+                if args.summary
+                else "it is the --out folder, which is rewritten"
+            )
+            print(
+                f"error: --earlier {folder}: {clash}; keep the earlier report in a folder of its own",
+                file=sys.stderr,
+            )
+            sys.exit(2)
     command = shlex.join(["python", *sys.argv])
     if args.summary:
         rows = read_summary(args.summary)
