@@ -5,6 +5,7 @@
 # resumes: finished runs are skipped, interrupted ones continue from their checkpoints, so it can span sessions.
 # Outputs docs/results/antmaze_cpu_<maze><goal>/.
 #   MAZE=large bash benchmark/antmaze_cpu.sh   # antmaze-large-diverse-v2 on its own data and skills
+#   MAZE=ultra STEPS=300000 bash benchmark/antmaze_cpu.sh   # antmaze-ultra-diverse-v0 (TAP's maze, 2,000-step episodes)
 #   GOAL=-2 bash benchmark/antmaze_cpu.sh      # SUPE's other goals: the same data and the maze's skills
 # A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 HILP_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills
 #   HILP_DIR=/tmp/s/hilp RESULTS=/tmp/s/results (HILP=0 leaves out the HILP pair)
@@ -15,7 +16,11 @@ export MINARI_DATASETS_PATH=${MINARI_DATASETS_PATH:-$HOME/.minari/datasets}  # M
 export OMP_NUM_THREADS=1
 MAZE=${MAZE:-medium}
 GOAL=${GOAL:-}  # SUPE's goal variants -2/-3/-4; empty: D4RL's goal
-ENV=antmaze-$MAZE-diverse-v2  # the data's task name: the data and the skills are goal-agnostic
+case $MAZE in  # the data's task name: the data and the skills are goal-agnostic
+    medium | large) ENV=antmaze-$MAZE-diverse-v2 ;;
+    ultra) ENV=antmaze-ultra-diverse-v0 ;;  # TAP's maze has only a v0 (2,000-step episodes)
+    *) echo "error: MAZE=$MAZE is not a maze with AntMaze data; valid: medium, large, ultra" >&2; exit 2 ;;
+esac
 TASKS=${TASKS:-$ENV$GOAL}
 SEEDS="1 2 3"
 STEPS=${STEPS:-150000}  # env steps per run
