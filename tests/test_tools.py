@@ -265,6 +265,14 @@ def test_report_on_a_fake_sweep(tmp_path):
     table = (out / "first_goal.md").read_text()
     # Fast bold; Slow censored
     assert "| task-a | **1,100 [" in table and "| >5,400 [" in table and "**>" not in table
+    # every pair's Welch p-value, Slow's never-reached seed counted as the run length
+    from scipy import stats
+
+    p_value = stats.ttest_ind([1000, 1100, 1200], [5000, 5200, 6000], equal_var=False).pvalue
+    assert (
+        f"| Fast | - | {p_value:.3f} |" in table
+        and f"| Slow w/ Data | {p_value:.3f} | - |" in table
+    )
     # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
     assert (
         "; code: aaaaaaaaaa (11 runs), bbbbbbbbbb with uncommitted changes (1 run), unknown (not a git checkout) (1 run)."

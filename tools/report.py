@@ -8,7 +8,7 @@ From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 - <task>.png: eval success rate vs env steps per method, mean over seeds with a 95% bootstrap CI band;
 - first_goal.md: env steps to the first training episode that reaches the goal (the paper's Table 1), mean [95% CI]
   per method and task; runs that never reach it count as the run length (censored, marked with >); the best mean and
-  every method a Welch t-test (p = 0.05) cannot tell from it are bold;
+  every method a Welch t-test (p = 0.05) cannot tell from it are bold; below it, every pair's Welch p-value;
 - on mazes, where the scripts log charts/coverage (the fraction of the maze's free cells the training episodes have
   visited, at each evaluation): <task>_coverage.png (its curves, drawn as the success curves) and coverage.md (the
   coverage at the end of the run, mean [95% CI]);
@@ -245,6 +245,43 @@ def first_goal_table(results, methods, tasks, resamples, rng):
             )
             cells.append(f"**{text}**" if same_as_best else text)
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def first_goal_p_values(results, methods, tasks):
+    """Per task, Welch's t-test p-value of every pair of methods on the env steps to the first goal (runs that never
+    reached it counted as their length, as in the table above)."""
+    lines = []
+    for task in tasks:
+        samples = {}
+        for method in methods:
+            runs = results.get((method, task), [])
+            if len(runs) > 1:
+                samples[method] = [
+                    r["first_goal"] if r["first_goal"] is not None else r["length"] for r in runs
+                ]
+        if len(samples) < 2:
+            continue
+        lines += [
+            "",
+            f"{task}:",
+            "",
+            "| p | " + " | ".join(samples) + " |",
+            "|-" * (len(samples) + 1) + "|",
+        ]
+        for row in samples:
+            cells = []
+            for column in samples:
+                if row == column:
+                    cells.append("-")
+                    continue
+                a, b = np.array(samples[row], dtype=float), np.array(samples[column], dtype=float)
+                # no spread on either side: the test is undefined
+                undefined = np.ptp(a) == 0 and np.ptp(b) == 0
+                cells.append(
+                    "-" if undefined else f"{stats.ttest_ind(a, b, equal_var=False).pvalue:.3f}"
+                )
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -598,6 +635,11 @@ def report_sweep(args, rng):
                    "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05; no bold in a row where a run that has not reached the goal is shorter "
                    "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
+        p_values = first_goal_p_values(results, methods, tasks)
+        if p_values:
+            file.write("\nWelch's t-test p-value of each pair of methods with at least two seeds on the same "
+                       "numbers (two-sided; '-' where neither side has any spread):\n")  # fmt: skip
+            file.write("\n".join(p_values) + "\n")
     if maze_tasks or partly:
         with open(os.path.join(args.out, "coverage.md"), "w") as file:
             file.write(f"Sweep `{args.sweep}`: {status}.\n\nCoverage at each run's last evaluation (the fraction of the "
