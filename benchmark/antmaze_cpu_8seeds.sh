@@ -21,6 +21,21 @@ OUT=${OUT:-$REPO/runs/antmaze_cpu_medium}  # benchmark/antmaze_cpu.sh's sweep fo
 SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_medium}
 EARLIER=${EARLIER-$REPO/docs/results/antmaze_cpu_medium}  # the report of seeds 1-3 (empty: none)
 RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_medium_8seeds}
+# seeds 1-3 ran 150k env steps on 50k-step skills: other lengths do not pool with them
+if [ -n "$EARLIER" ] && { [ "$STEPS" != 150000 ] || [ "$OFFLINE_STEPS" != 50000 ]; }; then
+  echo "error: STEPS=$STEPS OFFLINE_STEPS=$OFFLINE_STEPS would pool with seeds 1-3 (150000 and 50000): pass EARLIER= too" >&2
+  exit 2
+fi
+# skills already made for another number of pretraining steps are refused, not reused as if they were these
+for seed in $SEEDS; do
+  skills=$SKILLS_DIR/seed$seed/skills.pt
+  [ -f $skills ] || continue
+  python -c "
+import sys, torch
+made = torch.load(sys.argv[1], weights_only=True).get('args', {}).get('offline_steps')
+if made != int(sys.argv[2]):
+    sys.exit(f'error: {sys.argv[1]} was pretrained for {made} steps, not OFFLINE_STEPS={sys.argv[2]}')" $skills $OFFLINE_STEPS
+done
 python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
   MAZE=medium bash benchmark/ant_data.sh
 # benchmark/antmaze_cpu.sh's configuration, so that the new runs join its seeds 1-3
@@ -34,7 +49,7 @@ for seed in $SEEDS; do
      python $REPO/supe.py --env $ENV --dataset-id $DATASET --offline-steps $OFFLINE_STEPS \
        --vae-hidden-dim 128 --total-timesteps 0 --seed $seed --exp-name skills --checkpoint-frequency 5000 \
        ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) ||
-      { echo "pretraining failed: $folder/log.txt"; exit 1; }
+      { echo "error: pretraining failed: $folder/log.txt" >&2; exit 1; }
   fi
   python tools/benchmark.py --out $OUT --workers 1 --tasks $ENV --seeds $seed --extra="$COMMON" --methods \
     "SUPE=supe.py $SKILLS" "Online w/ Traj. Skill=online_traj_skill.py $SKILLS"
@@ -43,5 +58,5 @@ python tools/benchmark.py --out $OUT --workers 1 --tasks $ENV --seeds $SEEDS --e
   --methods "ExPLORe=explore_baseline.py --utd-ratio 2"
 # seeds 1-3 from their report where their run folders are gone (as here); relative paths: the tables name them
 earlier=()
-[ -z "$EARLIER" ] || [ -f $OUT/SUPE/$ENV/seed1/done ] || earlier=(--earlier ${EARLIER#$REPO/})
-python tools/report.py --sweep ${OUT#$REPO/} "${earlier[@]}" --out $RESULTS
+[ -z "$EARLIER" ] || [ -f $OUT/SUPE/$ENV/seed1/done ] || earlier=(--earlier "${EARLIER#"$REPO"/}")
+python tools/report.py --sweep "${OUT#"$REPO"/}" ${earlier[@]+"${earlier[@]}"} --out $RESULTS

@@ -14,7 +14,8 @@ skill scripts' VAE are not covered, so use it on explore_baseline.py: benchmark/
 
     python benchmark/bf16_emulated.py explore_baseline.py --env pointmaze-medium-v2-2 --compile no ...
 
-Use `--compile no`: the emulated products are Python functions, which torch.compile would trace instead.
+It needs `--compile no` and refuses to run without it: Inductor removes a float32 -> bfloat16 -> float32 round trip,
+so a compiled run would compute in float32 while this wrapper claimed otherwise.
 """
 
 import runpy
@@ -87,6 +88,11 @@ def bf16_linear(x, weight, bias=None):
     return y if bias is None else y + bias
 
 
+def emulate_bf16_products():
+    """From here on, every float32 torch.bmm and F.linear in this process rounds its operands to bfloat16."""
+    torch.bmm, F.linear = bf16_bmm, bf16_linear
+
+
 def main():
     # the script may stand anywhere among the flags: tools/benchmark.py puts --env and --seed first
     named = [arg for arg in sys.argv[1:] if arg in SCRIPTS]
@@ -95,7 +101,14 @@ def main():
         print(f"error: name one script to run ({scripts}) among the arguments", file=sys.stderr)
         sys.exit(2)
     script, flags = str(REPO / named[0]), [arg for arg in sys.argv[1:] if arg != named[0]]
-    torch.bmm, F.linear = bf16_bmm, bf16_linear
+    # Inductor drops a float32 -> bfloat16 -> float32 round trip: compiled, the run would be float32 again
+    compile_values = [value for flag, value in zip(flags, flags[1:]) if flag == "--compile"]
+    compile_values += [flag.split("=", 1)[1] for flag in flags if flag.startswith("--compile=")]
+    if compile_values != ["no"]:
+        why = "Inductor removes the casts, so compiled products would not be rounded"
+        print(f"error: pass --compile no once: {why}", file=sys.stderr)
+        sys.exit(2)
+    emulate_bf16_products()
     print(f"bf16 emulation: every torch.bmm and F.linear of {named[0]} rounds its operands")
     sys.argv = [script, *flags]  # the script parses its own flags
     sys.path.insert(0, str(REPO))  # the task and run modules, as `python SCRIPT` finds them

@@ -14,7 +14,7 @@ if ! "$JAXVENV/bin/python" -c "import jax, flax, optax, ogbench" 2> /dev/null; t
   echo "making the JAX venv in $JAXVENV (the versions benchmark/jax_rlpd_worker.py names)"
   python3 -m venv "$JAXVENV"
   "$JAXVENV/bin/pip" install -q "jax==0.4.30" "jaxlib==0.4.30" "flax==0.10.0" "optax==0.2.3" "numpy==1.26.4" \
-    "ogbench==1.2.2" "mujoco==3.11.0" "dm_control==1.0.44"
+    "ogbench==1.2.2" "mujoco==3.11.0" "dm_control==1.0.44" "gymnasium==1.4.0"
 fi
 CPU=$(python -c "
 import re, sys
@@ -28,10 +28,14 @@ if [ "${SMOKE:-0}" = 1 ]; then
   GEMM=(--rounds 2 --batches 256 --widths 64 --no-inductor --no-mkl-env)
   VS_JAX=(--utd 2 --rounds 2 --calls 1)
 fi
-mkdir -p "$OUT"
+# written into a folder of its own first: a survey that fails half-way leaves no half-filled $OUT
+PARTIAL=$OUT.partial
+rm -rf "$PARTIAL" && mkdir -p "$PARTIAL"
+trap 'rm -rf "$PARTIAL"' EXIT
 echo "measuring $CPU into $OUT"
-OMP_NUM_THREADS=1 python benchmark/gemm_routes.py --jax-python "$JAXVENV/bin/python" --out "$OUT/gemm_routes.md" \
-  "${GEMM[@]}"
+OMP_NUM_THREADS=1 python benchmark/gemm_routes.py --jax-python "$JAXVENV/bin/python" --out "$PARTIAL/gemm_routes.md" \
+  ${GEMM[@]+"${GEMM[@]}"}
 python benchmark/vs_jax.py --jax-python "$JAXVENV/bin/python" --threads 1 --variants eager compile --end-to-end \
-  --out "$OUT/vs_jax_end_to_end" "${VS_JAX[@]}"
+  --out "$PARTIAL/vs_jax_end_to_end" "${VS_JAX[@]}"
+rm -rf "$OUT" && mv "$PARTIAL" "$OUT"
 echo "wrote $OUT"

@@ -6,7 +6,9 @@ import sys
 
 import pytest
 import torch
-from conftest import REPO, read_scalars
+from conftest import REPO, explore, read_scalars
+from test_explore_baseline import Settings, fake_batch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 spec = importlib.util.spec_from_file_location("bf16", REPO / "benchmark" / "bf16_emulated.py")
 bf16 = importlib.util.module_from_spec(spec)
@@ -57,15 +59,68 @@ def test_the_emulation_agrees_with_torchs_own_bfloat16_products():
     # torch's bfloat16 bmm sums in float32 too, then rounds its output to bfloat16: within an output rounding
     native_output = torch.bmm(a.bfloat16(), b.bfloat16()).float()
     assert ((emulated - native_output).abs() <= 2**-8 * emulated.abs() + 1e-6).all()
-    # where oneDNN computes float32 products in bfloat16 (what --matmul-precision bf16 asks for), the same numbers
-    if torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported():
-        before = torch.get_float32_matmul_precision()
-        try:
-            torch.set_float32_matmul_precision("medium")
-            native = torch.bmm(a, b)
-        finally:
-            torch.set_float32_matmul_precision(before)
-        assert relative_error(native, emulated.double()) < 1e-5
+
+
+NATIVE_BF16 = torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+
+
+@pytest.mark.skipif(
+    not NATIVE_BF16, reason="this CPU has no bfloat16 products in oneDNN (avx512_bf16, AMX)"
+)
+def test_the_emulation_computes_what_matmul_precision_bf16_computes():
+    """Where oneDNN has bfloat16 products, --matmul-precision bf16 (float32 matmul precision "medium") gives them."""
+    torch.manual_seed(1)
+    a, b = torch.randn(4, 128, 256), torch.randn(4, 256, 64)
+    before = torch.get_float32_matmul_precision()
+    try:
+        torch.set_float32_matmul_precision("medium")
+        native = torch.bmm(a, b)
+    finally:
+        torch.set_float32_matmul_precision(before)
+    assert relative_error(native, bf16.Bf16Bmm.apply(a, b).double()) < 1e-5
+
+
+class ProductOperands(TorchDispatchMode):
+    """Counts the matrix products (forward and backward) and those with a float32 operand that is no bfloat16 value."""
+
+    PRODUCTS = (torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default)
+
+    def __init__(self):
+        super().__init__()
+        self.products, self.unrounded = 0, 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in self.PRODUCTS:
+            operands = (
+                args[1:3] if func is torch.ops.aten.addmm.default else args[:2]
+            )  # addmm's first is the bias
+            self.products += 1
+            self.unrounded += any(not torch.equal(x, bf16.to_bf16(x)) for x in operands)
+        return func(*args, **(kwargs or {}))
+
+
+def one_explore_update():
+    """An RLPD update, an RND step and a reward-model update of explore_baseline.py, on random data."""
+    torch.manual_seed(0)
+    agent = explore.RLPDAgent(5, 3, 16, Settings.num_qs, 0.1)
+    explore.rlpd_update(agent, agent.make_optimizers(Settings), fake_batch(24), Settings)
+    rnd = explore.RND(5, 3, 16, 2.0)
+    rnd.error(torch.randn(8, 5), torch.rand(8, 3)).mean().backward()
+    reward_model = explore.RewardModel(5, 3, 16)
+    optimizer = torch.optim.Adam(reward_model.parameters())
+    explore.update_reward_model(reward_model, optimizer, fake_batch(8), 2)
+
+
+def test_every_product_of_an_explore_update_multiplies_bfloat16_values(monkeypatch):
+    with ProductOperands() as plain:
+        one_explore_update()
+    assert plain.unrounded > 0  # the check sees float32 operands
+    monkeypatch.setattr(torch, "bmm", bf16.bf16_bmm)
+    monkeypatch.setattr(torch.nn.functional, "linear", bf16.bf16_linear)
+    with ProductOperands() as emulated:
+        one_explore_update()
+    # no product the wrapper misses: every operand of every forward and backward product is a bfloat16 value
+    assert emulated.products >= plain.products > 0 and emulated.unrounded == 0
 
 
 TINY = ("--total-timesteps 200 --learning-starts 100 --batch-size 16 --hidden-dim 16 --utd-ratio 1 --num-qs 2 "
@@ -95,10 +150,17 @@ def test_a_sweep_runs_a_script_through_the_emulation(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "argv", [[], ["--env", "pointmaze-tiny-v0"], ["supe.py", "hilp_offline.py"]]
+    "argv, message",
+    [
+        ([], "name one script"),
+        (["--env", "pointmaze-tiny-v0"], "name one script"),
+        (["supe.py", "hilp_offline.py"], "name one script"),
+        (["explore_baseline.py"], "pass --compile no"),
+        (["explore_baseline.py", "--compile", "auto"], "pass --compile no"),
+    ],
 )
-def test_it_refuses_arguments_that_name_no_script_or_two(argv, tmp_path):
+def test_it_refuses_arguments_it_cannot_run_as_asked(argv, message, tmp_path):
     wrapper = [sys.executable, str(REPO / "benchmark" / "bf16_emulated.py")]
     result = subprocess.run([*wrapper, *argv], cwd=tmp_path, capture_output=True, text=True)
-    assert result.returncode == 2 and result.stderr.startswith("error: name one script")
+    assert result.returncode == 2 and result.stderr.startswith(f"error: {message}")
     assert "Traceback" not in result.stderr and list(tmp_path.iterdir()) == []

@@ -375,22 +375,21 @@ def test_a_report_with_an_earlier_reports_runs_is_the_report_of_all_of_them(tmp_
     }
     for (method, seed), (success, goal, coverage) in runs.items():
         for sweep in ("all", "first" if seed < 3 else "more"):
-            folder = tmp_path / sweep / method / "maze" / f"seed{seed}"
-            write_fake_run(folder, success, goal, coverage=coverage)
+            # "open" is no maze: no coverage
+            for task, its_coverage in (("maze", coverage), ("open", None)):
+                folder = tmp_path / sweep / method / task / f"seed{seed}"
+                write_fake_run(folder, success, goal, coverage=its_coverage)
     for sweep, extra in [
         ("all", []),
         ("first", []),
         ("more", ["--earlier", str(tmp_path / "out_first")]),
     ]:
-        command = [
-            *report,
-            "--sweep",
-            str(tmp_path / sweep),
-            "--out",
-            str(tmp_path / f"out_{sweep}"),
-            *extra,
-        ]
-        subprocess.run(command, check=True, capture_output=True)
+        out = ["--out", str(tmp_path / f"out_{sweep}")]
+        subprocess.run(
+            [*report, "--sweep", str(tmp_path / sweep), *out, *extra],
+            check=True,
+            capture_output=True,
+        )
     whole, joined = tmp_path / "out_all", tmp_path / "out_more"
     for name in ("summary.csv", "runs.csv"):
         assert sorted((joined / name).read_text().splitlines()) == sorted(
@@ -401,15 +400,36 @@ def test_a_report_with_an_earlier_reports_runs_is_the_report_of_all_of_them(tmp_
         assert (joined / name).read_text().split("\n", 1)[1] == (whole / name).read_text().split(
             "\n", 1
         )[1]
-    assert (
-        f"6 runs; code: as in {tmp_path}/out_first/first_goal.md (4 runs)"
-        in (joined / "first_goal.md").read_text()
+    status = f"12 runs; code: as in {tmp_path}/out_first/first_goal.md (8 runs)"
+    assert status in (joined / "first_goal.md").read_text()
+    # a committed report of a sweep that logged no coverage (its runs.csv has no coverage column) reads back unchanged
+    committed = REPO / "docs" / "results" / "matmul_precision_check"
+    rebuilt = [
+        "--sweep",
+        str(tmp_path / "none"),
+        "--earlier",
+        str(committed),
+        "--out",
+        str(tmp_path / "rebuilt"),
+    ]
+    subprocess.run([*report, "--bootstrap", "2000", *rebuilt], check=True, capture_output=True)
+
+    def table_rows(path):  # the committed file's text above its table is an older report's wording
+        return [
+            line
+            for line in path.read_text().split("\n\nWelch")[0].splitlines()
+            if line.startswith("|")
+        ]
+
+    assert table_rows(tmp_path / "rebuilt" / "first_goal.md") == table_rows(
+        committed / "first_goal.md"
     )
-    # a run in both places, or an earlier report that this one would overwrite: refused, nothing written
-    for extra, message in [
-        (["--sweep", str(tmp_path / "all")], "A on maze, seed 1, is in"),
-        (["--out", str(tmp_path / "out_first")], "it is the --out folder"),
-    ]:
+    # a run in two places (the sweep and an earlier report, or two earlier reports), or an earlier report that this one
+    # would overwrite: refused, naming both places, and nothing written
+    first = str(tmp_path / "out_first")
+    for extra, message in [(["--sweep", str(tmp_path / "all")], f"A on maze, seed 1, is in {tmp_path / 'all'} and in"),
+                           ([first], f"A on maze, seed 1, is in {first} and in {first}"),  # --earlier first first
+                           (["--out", first], "it is the --out folder")]:  # fmt: skip
         before = sorted(path.stat().st_mtime for path in (tmp_path / "out_first").iterdir())
         command = [
             *report,
@@ -418,10 +438,9 @@ def test_a_report_with_an_earlier_reports_runs_is_the_report_of_all_of_them(tmp_
             "--out",
             str(tmp_path / "refused"),
             "--earlier",
-            str(tmp_path / "out_first"),
-            *extra,
+            first,
         ]
-        refused = subprocess.run(command, capture_output=True, text=True)
+        refused = subprocess.run([*command, *extra], capture_output=True, text=True)
         assert (
             refused.returncode != 0
             and message in refused.stderr

@@ -150,12 +150,22 @@ def load_earlier_report(folder):
         )
     curves = {}
     with open(f"{folder}/runs.csv", newline="") as file:
-        for row in csv.DictReader(file):
-            key = (row["method"], row["task"], int(row["seed"]))
-            coverage = float(row["coverage"]) if row["coverage"] else np.nan
-            curves.setdefault(key, []).append(
-                (int(row["env_step"]), float(row["eval_success_rate"]), coverage)
+        reader = csv.DictReader(file)
+        needed = ["method", "task", "seed", "env_step", "eval_success_rate"]  # coverage: mazes only
+        missing = [column for column in needed if column not in (reader.fieldnames or [])]
+        if missing:
+            raise SystemExit(
+                f"error: {folder}/runs.csv lacks the column(s) {', '.join(missing)}: not a runs.csv of this report"
             )
+        try:
+            for row in reader:
+                key = (row["method"], row["task"], int(row["seed"]))
+                coverage = float(row["coverage"]) if row.get("coverage") else np.nan
+                curves.setdefault(key, []).append(
+                    (int(row["env_step"]), float(row["eval_success_rate"]), coverage)
+                )
+        except ValueError as error:
+            raise SystemExit(f"error: {folder}/runs.csv line {reader.line_num}: {error}")
     if set(curves) != set(summary):
         raise SystemExit(
             f"error: {folder}/runs.csv and summary.csv list different runs: not one report's files"
@@ -355,10 +365,13 @@ def read_summary(path):
             raise SystemExit(
                 f"error: {path} lacks the column(s) {', '.join(missing)}: not a summary.csv of this report"
             )
-        rows = [{"method": row["method"], "task": row["task"], "seed": int(row["seed"]),
-                 "final_success": float(row["final_success"]), "mean_success": float(row["mean_success"]),
-                 "first_goal_env_step": float(row["first_goal_env_step"]) if row["first_goal_env_step"] else None,
-                 "env_steps": int(row["env_steps"])} for row in reader]  # fmt: skip
+        try:
+            rows = [{"method": row["method"], "task": row["task"], "seed": int(row["seed"]),
+                     "final_success": float(row["final_success"]), "mean_success": float(row["mean_success"]),
+                     "first_goal_env_step": float(row["first_goal_env_step"]) if row["first_goal_env_step"] else None,
+                     "env_steps": int(row["env_steps"])} for row in reader]  # fmt: skip
+        except ValueError as error:
+            raise SystemExit(f"error: {path} line {reader.line_num}: {error}")
     if not rows:
         raise SystemExit(f"error: {path} has no runs")
     return rows
@@ -580,13 +593,18 @@ def report_sweep(args, rng):
     """The outputs that need the runs: curves, first_goal.md, runs.csv and summary.csv; returns (summary rows, status,
     first-goal table)."""
     results, unfinished = load_sweep(args.sweep, args.include_unfinished)
+    # where each run comes from, to name both places of a run that two of them hold
+    origin = {(*key, run["seed"]): args.sweep for key, runs in results.items() for run in runs}
     for folder in args.earlier:
         for key, runs in load_earlier_report(folder).items():
-            seeds = {run["seed"] for run in results.get(key, [])}
-            repeated = sorted(seeds & {run["seed"] for run in runs})
-            if repeated:
-                raise SystemExit(f"error: {key[0]} on {key[1]}, seed {repeated[0]}, is in {args.sweep} and in "
-                                 f"{folder}: a run joins a report once")  # fmt: skip
+            for run in runs:
+                run_id = (*key, run["seed"])
+                if run_id in origin:
+                    where = f"in {origin[run_id]} and in {folder}"
+                    raise SystemExit(
+                        f"error: {key[0]} on {key[1]}, seed {run['seed']}, is {where}: a run joins a report once"
+                    )
+                origin[run_id] = folder
             results.setdefault(key, []).extend(runs)
     # seed order, wherever a run came from: the bootstraps resample in it
     for runs in results.values():
@@ -638,7 +656,8 @@ def report_sweep(args, rng):
         p_values = first_goal_p_values(results, methods, tasks)
         if p_values:
             file.write("\nWelch's t-test p-value of each pair of methods with at least two seeds on the same "
-                       "numbers (two-sided; '-' where neither side has any spread):\n")  # fmt: skip
+                       "numbers (two-sided; '-' where neither side has any spread; a run that has not reached the "
+                       "goal counts as its length, so unfinished runs make these p-values provisional):\n")  # fmt: skip
             file.write("\n".join(p_values) + "\n")
     if maze_tasks or partly:
         with open(os.path.join(args.out, "coverage.md"), "w") as file:
