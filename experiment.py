@@ -11,6 +11,7 @@ import dataclasses
 import importlib.metadata
 import importlib.util
 import os
+import platform
 import shlex
 import signal
 import sys
@@ -188,12 +189,30 @@ def open_run(args, run_name, resuming, purge_step, device):
     with open(f"{run_dir}/command.txt", "a") as file:
         file.write(shlex.join(["python", *sys.argv]) + "\n")
     versions = {f"version/{name}": importlib.metadata.version(name) for name in LIBRARIES}
-    settings = vars(args) | versions
+    # speed and the last bits of float32 results depend on the CPU and the kernels torch picked for it
+    machine = {
+        "machine/cpu": cpu_description(),
+        "machine/torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+    }
+    settings = vars(args) | versions | machine
     table = "\n".join(f"|{key}|{value}|" for key, value in settings.items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     print(f"device: {device}, run: {run_dir}")
     explain_interruptions(run_dir, args.checkpoint_frequency, args.resume)
     return writer
+
+
+def cpu_description():
+    """The CPU's model, family and the ISA flags that decide its GEMM kernels (Linux's /proc/cpuinfo)."""
+    if not os.path.exists("/proc/cpuinfo"):
+        return platform.processor() or platform.machine()
+    with open("/proc/cpuinfo") as file:
+        first = file.read().split("\n\n")[0].splitlines()
+    info = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first)}
+    wanted = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
+    flags = [flag for flag in wanted if flag in info.get("flags", "").split()]
+    family = f"family {info.get('cpu family')} model {info.get('model')}"
+    return f"{info.get('model name')} ({family}; {' '.join(flags) or 'no AVX2'})"
 
 
 def explain_interruptions(run_dir, checkpoint_frequency, resumed_from=None):

@@ -27,8 +27,6 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task and run modules the scripts import
-from vs_jax import cpu_description  # noqa: E402  (the CPU's model and ISA flags)
-
 import experiment  # noqa: E402
 import tasks  # noqa: E402
 
@@ -126,7 +124,7 @@ if __name__ == "__main__":
     if options.out and not os.path.isdir(os.path.dirname(os.path.abspath(options.out))):
         raise SystemExit(f"error: --out {options.out}: its folder does not exist")
     torch.manual_seed(0)
-    cpu = cpu_description()
+    cpu = experiment.cpu_description()
     threads = torch.get_num_threads()
     lines = [
         f"# The cost of the default checkpoint interval (10,000 env steps), {options.config} configuration",

@@ -18,8 +18,7 @@ if ! "$JAXVENV/bin/python" -c "import jax, flax, optax, ogbench" 2> /dev/null; t
 fi
 CPU=$(python -c "
 import re, sys
-sys.path.insert(0, 'benchmark')
-from vs_jax import cpu_description
+from experiment import cpu_description
 print(re.sub(r'[^a-z0-9]+', '-', cpu_description().lower()).strip('-'))")
 OUT=docs/benchmarks/cpus/$CPU
 GEMM=() VS_JAX=(--utd 2 20)

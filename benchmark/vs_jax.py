@@ -30,7 +30,6 @@ once: that weighted sum is its row.
 import importlib.util
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -42,7 +41,9 @@ from typing import List, Literal, Optional
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # the task module the scripts import
+sys.path.insert(0, str(REPO))  # the task and run modules the scripts import
+from experiment import cpu_description  # noqa: E402  (the CPU's model and ISA flags)
+
 JAX_WORKER = Path(__file__).resolve().parent / "jax_rlpd_worker.py"
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
 Variant = Literal["eager", "compile", "eager-bf16", "compile-bf16"]
@@ -295,19 +296,6 @@ def campaign(args, utd):
             rows.append(dict(utd=utd, piece=piece, worker=worker.name, median_ms=statistics.median(own) * 1e3,
                              ratio=statistics.median(ratios), low=min(ratios), high=max(ratios)))  # fmt: skip
     return rows
-
-
-def cpu_description():
-    """The CPU's model, family and the ISA flags that decide its GEMM kernels (Linux's /proc/cpuinfo)."""
-    if not os.path.exists("/proc/cpuinfo"):
-        return platform.processor() or platform.machine()
-    with open("/proc/cpuinfo") as file:
-        first = file.read().split("\n\n")[0].splitlines()
-    info = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first)}
-    wanted = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
-    flags = [flag for flag in wanted if flag in info.get("flags", "").split()]
-    family = f"family {info.get('cpu family')} model {info.get('model')}"
-    return f"{info.get('model name')} ({family}; {' '.join(flags) or 'no AVX2'})"
 
 
 def driver(args):

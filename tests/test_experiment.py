@@ -191,3 +191,27 @@ def test_runs_started_at_once_with_one_name_never_share_a_folder(tmp_path):
     assert sorted(code for code, _ in results) == [0, 2, 2, 2], results
     refused = [err for code, err in results if code == 2]
     assert all("runs/race exists already" in err and err.count("\n") == 1 for err in refused)
+
+
+def test_a_run_records_the_cpu_and_the_kernels_torch_picked(tmp_path):
+    """Speed, and the last bits of float32 results, depend on the machine: the hyperparameters table names it."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    program = (
+        f"import sys; sys.path.insert(0, {str(REPO)!r})\n"
+        "from types import SimpleNamespace; import experiment\n"
+        "args = SimpleNamespace(track=False, checkpoint_frequency=0, resume=None)\n"
+        "experiment.open_run(args, 'machine', False, None, 'cpu').close()\n"
+    )
+    subprocess.run([sys.executable, "-c", program], cwd=tmp_path, check=True, capture_output=True)
+    accumulator = EventAccumulator(str(tmp_path / "runs" / "machine"))
+    accumulator.Reload()
+    (event,) = accumulator.Tensors("hyperparameters/text_summary")
+    table = event.tensor_proto.string_val[0].decode()
+    capability = torch.backends.cpu.get_cpu_capability()
+    assert f"|machine/cpu|{experiment.cpu_description()}|" in table
+    assert f"|machine/torch_cpu_capability|{capability}|" in table and capability in (
+        "AVX2",
+        "AVX512",
+        "DEFAULT",
+    )
