@@ -2,9 +2,10 @@
 # The AntMaze comparison with 8 seeds (docs/results/antmaze.md): seeds 4-8 of SUPE, Online w/ Traj. Skill and ExPLORe
 # at benchmark/antmaze_cpu.sh's configuration, in its sweep folder, one run at a time (one core, the other left free):
 # for each seed its VAE skills (shared by the two skill methods), SUPE, then Online w/ Traj. Skill; then ExPLORe's
-# seeds. About 4 h per seed for the skill methods and 1.5-2 h per ExPLORe run here, so it spans sessions: re-running
-# resumes. Then one report of seeds 1-8 into docs/results/antmaze_cpu_medium_8seeds/: seeds 1-3 come from the committed
-# 3-seed report (docs/results/antmaze_cpu_medium/) through `tools/report.py --earlier` where their run folders are gone.
+# seeds. On an AMD EPYC (family 25 model 1), one core, the other busy: SUPE seed 4 ran at 23-34 env steps/s (about
+# 1.5 h a run), Online w/ Traj. Skill seed 4 at about 39, the VAE skills took 35-55 min a seed (docs/results/antmaze.md),
+# so about 3.5 h a seed for the skill methods; it spans sessions: re-running resumes. Then one report of seeds 1-8
+# into docs/results/antmaze_cpu_medium_8seeds/: seeds 1-3 come from the committed 3-seed report (docs/results/antmaze_cpu_medium/) through `tools/report.py --earlier` where their run folders are gone.
 # A smoke run: STEPS=300 OFFLINE_STEPS=20 SEEDS=4 OUT=/tmp/e/sweep SKILLS_DIR=/tmp/e/skills RESULTS=/tmp/e/results
 #   EARLIER= (no seeds 1-3: 300-step runs do not pool with 150k-step ones)
 set -euo pipefail

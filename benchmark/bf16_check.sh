@@ -3,8 +3,9 @@
 # its networks rounded as bfloat16 products are (benchmark/bf16_emulated.py, which computes them on any CPU, so the
 # check does not depend on the CPU a session gets), 8 seeds each, on pointmaze-medium-v2-2 at the point-maze
 # comparison's configuration (benchmark/pointmaze_cpu.sh: width 64, UTD 2, 50k env steps), both eager (`--compile no`,
-# which the emulation needs), one run at a time: about 11 h of one core (float32 runs about 35 min, emulated ones
-# about 50 min: the emulation's roundings make a learning step 1.4x as long). Re-running resumes.
+# which the emulation needs), one run at a time: about 11 h of one core of an AMD EPYC (family 25 model 1): float32
+# runs about 35 min, emulated ones about 50 min, as the roundings make a learning step 1.4x as long
+# (docs/results/README.md). Re-running resumes.
 # Outputs docs/results/bf16_check/ (curves, first-goal table with Welch tests, IQM, probability of improvement).
 # A smoke run: STEPS=600 SEEDS=1 DATA_STEPS=20000 MINARI_DATASETS_PATH=/tmp/b/data OUT=/tmp/b/sweep RESULTS=/tmp/b/results
 set -euo pipefail

@@ -4,7 +4,8 @@
 # (benchmark/vs_jax.py --end-to-end, UTD 2 and 20, eager and compiled), one thread each. Writes
 # docs/benchmarks/cpus/<cpu>/ (gemm_routes.md, vs_jax_end_to_end.md and .json), <cpu> naming the model, family, model
 # number and ISA flags, so that each CPU the project meets keeps its own tables. Makes the JAX venv first if
-# JAXVENV (default /tmp/jaxvenv) lacks it (pip, about 1 GB). Both cores should be otherwise idle: about 40-60 min here.
+# JAXVENV (default /tmp/jaxvenv) lacks it (pip). Both cores should be otherwise idle. The full run was not
+# timed here; SMOKE=1 took 1 min 18 s on an AMD EPYC (family 25 model 1).
 #   JAXVENV=/path/to/venv bash benchmark/cpu_survey.sh
 # A smoke run of the pipeline (two short rounds, the small shapes, into /tmp/cpu_survey): SMOKE=1
 set -euo pipefail

@@ -221,14 +221,18 @@ def align_seeds(runs, key="success"):
     )
 
 
+def steps_to_first_goal(run):
+    """The env step of the run's first goal, or its length if it never reached one (a lower bound)."""
+    return run["first_goal"] if run["first_goal"] is not None else run["length"]
+
+
 def first_goal_table(results, methods, tasks, resamples, rng):
     lines = ["| task | " + " | ".join(methods) + " |", "|-" * (len(methods) + 1) + "|"]
     for task in tasks:
         samples = {}
         for method in methods:
             runs = results.get((method, task), [])
-            samples[method] = [(r["first_goal"] if r["first_goal"] is not None else r["length"], r["first_goal"] is None)
-                               for r in runs]  # fmt: skip
+            samples[method] = [(steps_to_first_goal(r), r["first_goal"] is None) for r in runs]
         means = {m: np.mean([v for v, _ in s]) for m, s in samples.items() if s}
         # a run that never reached the goal counts as its length, a lower bound; the row can be ranked only when every
         # such run is longer than every first goal (always so for finished runs of one length; an unfinished run may
@@ -267,9 +271,7 @@ def first_goal_p_values(results, methods, tasks):
         for method in methods:
             runs = results.get((method, task), [])
             if len(runs) > 1:
-                samples[method] = [
-                    r["first_goal"] if r["first_goal"] is not None else r["length"] for r in runs
-                ]
+                samples[method] = [steps_to_first_goal(r) for r in runs]
         if len(samples) < 2:
             continue
         lines += [
