@@ -7,6 +7,7 @@
 #   MAZE=large bash benchmark/antmaze_cpu.sh   # antmaze-large-diverse-v2 on its own data and skills
 #   MAZE=ultra STEPS=300000 bash benchmark/antmaze_cpu.sh   # antmaze-ultra-diverse-v0 (TAP's maze, 2,000-step episodes)
 #   GOAL=-2 bash benchmark/antmaze_cpu.sh      # SUPE's other goals: the same data and the maze's skills
+#   WORKERS=1 MAZE=large bash benchmark/antmaze_cpu.sh   # one core: one pretraining and one run at a time
 # A smoke run of the whole pipeline: STEPS=300 OFFLINE_STEPS=20 HILP_STEPS=20 OUT=/tmp/s/sweep SKILLS_DIR=/tmp/s/skills
 #   HILP_DIR=/tmp/s/hilp RESULTS=/tmp/s/results (HILP=0 leaves out the HILP pair)
 set -euo pipefail
@@ -25,6 +26,8 @@ TASKS=${TASKS:-$ENV$GOAL}
 SEEDS="1 2 3"
 STEPS=${STEPS:-150000}  # env steps per run
 OFFLINE_STEPS=${OFFLINE_STEPS:-50000}  # VAE pretraining steps per seed
+WORKERS=${WORKERS:-2}  # runs and pretrainings at a time, one core each: 1 or 2
+[ "$WORKERS" = 1 ] || [ "$WORKERS" = 2 ] || { echo "error: WORKERS=$WORKERS must be 1 or 2" >&2; exit 2; }
 OUT=${OUT:-$REPO/runs/antmaze_cpu_$MAZE$GOAL}
 SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_$MAZE}  # outside the sweep folder (the report reads it); every goal's
 RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_$MAZE$GOAL}
@@ -48,7 +51,8 @@ for seed in $SEEDS; do
   [ "${HILP:-1}" = 1 ] && check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS
 done
 # VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
-# checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads)
+# checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads); WORKERS=1: one at
+# a time, on one thread
 pretrain() {
   local folder=$SKILLS_DIR/seed$1
   [ -f $folder/skills.pt ] && return
@@ -58,8 +62,12 @@ pretrain() {
      --vae-hidden-dim 128 --total-timesteps 0 --seed $1 --exp-name skills --checkpoint-frequency 5000 \
      ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
 }
-pretrain 1 & pretrain 2 & wait
-[ -f $SKILLS_DIR/seed1/skills.pt ] && [ -f $SKILLS_DIR/seed2/skills.pt ] && OMP_NUM_THREADS=2 pretrain 3  # alone: both cores
+if [ "$WORKERS" = 1 ]; then
+  for seed in $SEEDS; do pretrain $seed; done
+else
+  pretrain 1 & pretrain 2 & wait
+  [ -f $SKILLS_DIR/seed1/skills.pt ] && [ -f $SKILLS_DIR/seed2/skills.pt ] && OMP_NUM_THREADS=2 pretrain 3  # both cores
+fi
 for seed in $SEEDS; do
   [ -f $SKILLS_DIR/seed$seed/skills.pt ] || { echo "pretraining failed: $SKILLS_DIR/seed$seed/log.txt"; exit 1; }
 done
@@ -68,7 +76,7 @@ done
 # (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill), 150k env steps
 COMMON="--ant d4rl --dataset-id $DATASET --hidden-dim 64 --total-timesteps $STEPS --eval-frequency 5000"
 SKILLS="--utd-ratio 2 --updates-per-step 4 --vae-hidden-dim 128 --skill-checkpoint $SKILLS_DIR/seed{seed}/skills.pt"
-python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
+python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
   "SUPE=supe.py $SKILLS" \
   "Online w/ Traj. Skill=online_traj_skill.py $SKILLS" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
@@ -88,13 +96,17 @@ pretrain_hilp() {
      --exp-name skills --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 &&
    cp runs/*/skills.pt .) || true  # reported below
 }
-pretrain_hilp 1 & pretrain_hilp 2 & wait
-OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores
+if [ "$WORKERS" = 1 ]; then
+  for seed in $SEEDS; do pretrain_hilp $seed; done
+else
+  pretrain_hilp 1 & pretrain_hilp 2 & wait
+  OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores
+fi
 for seed in $SEEDS; do
   [ -f $HILP_DIR/seed$seed/skills.pt ] || { echo "HILP pretraining failed: $HILP_DIR/seed$seed/log.txt"; exit 1; }
 done
 HILP_SKILLS="--utd-ratio 2 --updates-per-step 4 --hilp-hidden-dim 128 --skill-checkpoint $HILP_DIR/seed{seed}/skills.pt"
-python tools/benchmark.py --out $OUT --workers 2 --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
+python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASKS --seeds $SEEDS --extra="$COMMON" --methods \
   "HILP w/ Offline Data=hilp_offline.py $HILP_SKILLS" \
   "Online w/ HILP Skills=hilp_offline.py $HILP_SKILLS --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS

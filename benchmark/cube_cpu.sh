@@ -6,6 +6,8 @@
 # the cube tasks take by default; then the report. Re-running resumes: finished runs are skipped, interrupted ones go
 # on from their checkpoints, so it can span sessions. Outputs docs/results/cube_cpu_<task>/.
 #   TASK=cube-single-play-singletask-task2-v0 DATA=cube-single-play-v0 bash benchmark/cube_cpu.sh   # a cheaper pass
+#   TASK=scene-play-singletask-task2-v0 DATA=scene-play-v0 bash benchmark/cube_cpu.sh   # Scene: docs/results/scene_cpu_*
+#   HILP=1 bash benchmark/cube_cpu.sh   # then the HILP pair in the same sweep (HILP skills per seed), reported with all six
 # A smoke run of the whole pipeline: STEPS=600 OFFLINE_STEPS=20 EPISODES=4 SEEDS=1 OUT=/tmp/c/sweep
 #   SKILLS_DIR=/tmp/c/skills RESULTS=/tmp/c/results DATA_DIR=/tmp/c/data
 set -euo pipefail
@@ -19,9 +21,13 @@ SEEDS=${SEEDS:-1 2 3}
 STEPS=${STEPS:-150000}  # env steps per run: 300 episodes of 500 steps
 OFFLINE_STEPS=${OFFLINE_STEPS:-50000}  # VAE pretraining steps per seed
 WORKERS=${WORKERS:-1}  # runs at a time, one core each
-OUT=${OUT:-$REPO/runs/cube_cpu_$TASK}
-SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/cube_cpu_skills_$DATA}
-RESULTS=${RESULTS:-$REPO/docs/results/cube_cpu_$TASK}
+PREFIX=${TASK%%-*}_cpu  # the domain: cube_cpu, scene_cpu
+OUT=${OUT:-$REPO/runs/${PREFIX}_$TASK}
+SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/${PREFIX}_skills_$DATA}
+HILP_DIR=${HILP_DIR:-$REPO/runs/${PREFIX}_hilp_$DATA}
+HILP_STEPS=${HILP_STEPS:-$OFFLINE_STEPS}  # HILP pretraining steps per seed (as many as the VAE's)
+RESULTS=${RESULTS:-$REPO/docs/results/${PREFIX}_$TASK}
+case ${HILP:-0} in 0 | 1) ;; *) echo "error: HILP=$HILP must be 0 or 1" >&2; exit 2 ;; esac
 if [ ! -f $DATA_DIR/$DATA.npz ]; then  # OGBench's default size, or EPISODES of them for a smoke run
   python tools/make_ogbench_dataset.py --env $DATA --dataset-dir $DATA_DIR \
     ${EPISODES:+--num-episodes $EPISODES --num-val-episodes 1}
@@ -47,4 +53,22 @@ python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASK --seeds $S
   "Online w/ Traj. Skill=online_traj_skill.py $SKILLS" \
   "ExPLORe=explore_baseline.py --utd-ratio 2" \
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
+python tools/report.py --sweep $OUT --out $RESULTS
+# the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills): HILP skills once per seed (width 128, batch 256,
+# checkpointed every 2k steps and resumed), the same online configuration, and the report again with all six methods
+[ "${HILP:-0}" = 1 ] || exit 0
+for seed in $SEEDS; do
+  folder=$HILP_DIR/seed$seed
+  [ -f $folder/skills.pt ] && continue
+  mkdir -p $folder
+  (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
+   python $REPO/hilp_offline.py --env $TASK --dataset-path $DATA_DIR/$DATA.npz --offline-steps $HILP_STEPS \
+     --hilp-hidden-dim 128 --hilp-batch-size 256 --total-timesteps 0 --seed $seed --exp-name skills \
+     --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) ||
+    { echo "HILP pretraining failed: $folder/log.txt"; exit 1; }
+done
+HILP_SKILLS="--utd-ratio 2 --updates-per-step 4 --hilp-hidden-dim 128 --skill-checkpoint $HILP_DIR/seed{seed}/skills.pt"
+python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASK --seeds $SEEDS --extra="$COMMON" --methods \
+  "HILP w/ Offline Data=hilp_offline.py $HILP_SKILLS" \
+  "Online w/ HILP Skills=hilp_offline.py $HILP_SKILLS --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS

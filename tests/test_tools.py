@@ -760,3 +760,27 @@ def test_every_tool_refuses_an_unknown_flag_in_its_own_words_and_writes_nothing(
     assert result.returncode == 2, result.stderr[-2000:]
     assert "Traceback" not in result.stderr and "Adroit" not in result.stderr + result.stdout
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "script, variables, message",
+    [
+        ("antmaze_cpu.sh", {"MAZE": "huge"}, "MAZE=huge is not a maze with AntMaze data"),
+        ("antmaze_cpu.sh", {"WORKERS": "3"}, "WORKERS=3 must be 1 or 2"),
+        ("cube_cpu.sh", {"HILP": "yes"}, "HILP=yes must be 0 or 1"),
+        ("antmaze_cpu_8seeds.sh", {"STEPS": "1000"}, "would pool with seeds 1-3"),
+    ],
+)
+def test_a_sweep_script_refuses_a_bad_setting_in_one_line_before_it_makes_anything(
+    script, variables, message, tmp_path
+):
+    # every output folder the scripts take points into tmp_path: none may appear
+    folders = {name: str(tmp_path / name) for name in ("OUT", "SKILLS_DIR", "HILP_DIR", "RESULTS")}
+    folders |= {"DATA_DIR": str(tmp_path / "data"), "MINARI_DATASETS_PATH": str(tmp_path / "data")}
+    environment = {**os.environ, **folders, **variables}
+    command = ["bash", str(REPO / "benchmark" / script)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60, env=environment)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
