@@ -39,17 +39,15 @@ class Args:
     """markdown output path without the _<compile>_utd<U>.md suffix"""
 
 
-def main(args):
-    torch.set_num_threads(args.threads)
-    if args.compile == "yes":
-        inductor_config.cpp.enable_kernel_profile = True  # one profiler row per generated kernel
-    settings = explore_baseline.Args(batch_size=256, utd_ratio=args.utd, num_qs=10, num_min_qs=1)
+def make_update(utd, compile_mode):
+    """One call of `rlpd_update` at the paper's sizes on a buffer of random transitions, as a function of nothing."""
+    settings = explore_baseline.Args(batch_size=256, utd_ratio=utd, num_qs=10, num_min_qs=1)
     settings.target_entropy = -4.0
     torch.manual_seed(0)
     agent = explore_baseline.RLPDAgent(29, 8, 256, 10, 0.05)
     optimizers = agent.make_optimizers(settings)
-    loss_fns = explore_baseline.compile_loss_fns(args.compile, 0)
-    rows, rng = 256 * args.utd, np.random.default_rng(0)
+    loss_fns = explore_baseline.compile_loss_fns(compile_mode, 0)
+    rows, rng = 256 * utd, np.random.default_rng(0)
     buffer = explore_baseline.ReplayBuffer(29, 8, 4 * rows, "cpu")
     buffer.extend(
         observations=rng.standard_normal((4 * rows, 29), np.float32),
@@ -58,12 +56,24 @@ def main(args):
         masks=np.ones(4 * rows, np.float32),
         next_observations=rng.standard_normal((4 * rows, 29), np.float32),
     )
-    for _ in range(3):  # the first call compiles
+
+    def update():
         explore_baseline.rlpd_update(agent, optimizers, buffer.sample(rows), settings, loss_fns)
+
+    return update
+
+
+def main(args):
+    torch.set_num_threads(args.threads)
+    if args.compile == "yes":
+        inductor_config.cpp.enable_kernel_profile = True  # one profiler row per generated kernel
+    update = make_update(args.utd, args.compile)
+    for _ in range(3):  # the first call compiles
+        update()
     with profile() as profiler:
         start = time.perf_counter()
         for _ in range(args.calls):
-            explore_baseline.rlpd_update(agent, optimizers, buffer.sample(rows), settings, loss_fns)
+            update()
         seconds = (time.perf_counter() - start) / args.calls
     events = sorted(
         profiler.key_averages(), key=lambda event: event.self_cpu_time_total, reverse=True
