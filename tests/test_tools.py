@@ -584,6 +584,15 @@ def test_identical_censored_samples_tie_with_the_best():
     assert not report.differs(
         np.array([1_000.0, 9_000.0, 5_000.0]), np.array([2_000.0, 8_000.0, 4_000.0])
     )
+    # one seed each: equal values tie, others differ; one seed against a spread cannot be tested
+    assert not report.differs(np.array([800.0]), np.array([800.0]))
+    assert report.differs(np.array([700.0]), np.array([800.0]))
+    assert report.differs(np.array([5_000.0]), np.array([1_000.0, 9_000.0]))
+    # a row where every method's only seed never reached the goal: all tie, so all are bold
+    never = {(m, "t"): [{"first_goal": None, "length": 800}] for m in ("A", "B")}
+    rng = np.random.default_rng(0)
+    row = report.first_goal_table(never, ["A", "B"], ["t"], 100, rng)[-1]
+    assert row == "| t | **>800 [800, 800]** | **>800 [800, 800]** |"
 
 
 def test_a_run_too_short_to_have_reached_the_goal_is_not_ranked():

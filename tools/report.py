@@ -191,10 +191,13 @@ def bootstrap_mean_ci(values, resamples, rng):
 
 
 def differs(values, best_values):
-    """Welch's t-test at p = 0.05; two samples with no spread (every seed censored at the run length) differ only if
-    their means do, where the t-test itself is undefined."""
+    """Welch's t-test at p = 0.05; two samples with no spread (every seed censored at the run length, or one seed each)
+    differ only if their means do, where the t-test itself is undefined; a single seed against a spread cannot be
+    tested, and counts as different."""
     if np.ptp(values) == 0 and np.ptp(best_values) == 0:
         return not np.isclose(values[0], best_values[0])
+    if min(len(values), len(best_values)) < 2:
+        return True
     return stats.ttest_ind(values, best_values, equal_var=False).pvalue < 0.05
 
 
@@ -254,9 +257,7 @@ def first_goal_table(results, methods, tasks, resamples, rng):
                 cells.append(text)
                 continue
             best_values = np.array([v for v, _ in samples[best]], dtype=float)
-            same_as_best = method == best or (
-                len(values) > 1 and len(best_values) > 1 and not differs(values, best_values)
-            )
+            same_as_best = method == best or not differs(values, best_values)
             cells.append(f"**{text}**" if same_as_best else text)
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return lines
