@@ -31,25 +31,17 @@ WORKERS=${WORKERS:-2}  # runs and pretrainings at a time, one core each: 1 or 2
 OUT=${OUT:-$REPO/runs/antmaze_cpu_$MAZE$GOAL}
 SKILLS_DIR=${SKILLS_DIR:-$REPO/runs/antmaze_cpu_skills_$MAZE}  # outside the sweep folder (the report reads it); every goal's
 RESULTS=${RESULTS:-$REPO/docs/results/antmaze_cpu_$MAZE$GOAL}
-DATASET=local/antmaze/$MAZE-diverse-d4rl-ant-v0
-python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
-  MAZE=$MAZE bash benchmark/ant_data.sh
 HILP_DIR=${HILP_DIR:-$REPO/runs/antmaze_cpu_hilp_$MAZE}
 HILP_STEPS=${HILP_STEPS:-50000}  # HILP pretraining steps per seed (as many as the VAE's)
-# skills already made for another number of pretraining steps are refused up front, not reused as if they were these
-check_steps() {  # <skills folder> <steps asked for> <the variable that asks>
-  [ -f $1/skills.pt ] || return 0
-  python -c "
-import sys, torch
-made = torch.load(sys.argv[1], weights_only=True).get('args', {}).get('offline_steps')
-if made != int(sys.argv[2]):
-    sys.exit(f'error: {sys.argv[1]} was pretrained for {made} steps, not {sys.argv[3]}={sys.argv[2]}: pass '
-             f'{sys.argv[3]}={made}, or delete {sys.argv[1]} and the sweep runs that used it')" $1/skills.pt $2 $3
-}
+. benchmark/check_steps.sh  # check_steps: skills made for other step counts are refused
 for seed in $SEEDS; do
   check_steps $SKILLS_DIR/seed$seed $OFFLINE_STEPS OFFLINE_STEPS
   [ "${HILP:-1}" = 1 ] && check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS
 done
+# the maze's 1M-step data, made here on first use (benchmark/ant_data.sh)
+DATASET=local/antmaze/$MAZE-diverse-d4rl-ant-v0
+python -c "import minari, sys; sys.exit('$DATASET' not in minari.list_local_datasets())" 2>/dev/null ||
+  MAZE=$MAZE bash benchmark/ant_data.sh
 # VAE skills once per seed, shared by the two methods that use them (the paper's protocol), two seeds at a time;
 # checkpointed every 5k steps, and an interrupted pretraining resumes (seed 3 alone, on 2 threads); WORKERS=1: one at
 # a time, on one thread
@@ -63,7 +55,7 @@ pretrain() {
      ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) || true  # reported below
 }
 if [ "$WORKERS" = 1 ]; then
-  for seed in $SEEDS; do pretrain $seed; done
+  for seed in $SEEDS; do pretrain $seed; [ -f $SKILLS_DIR/seed$seed/skills.pt ] || break; done
 else
   pretrain 1 & pretrain 2 & wait
   [ -f $SKILLS_DIR/seed1/skills.pt ] && [ -f $SKILLS_DIR/seed2/skills.pt ] && OMP_NUM_THREADS=2 pretrain 3  # both cores
@@ -83,7 +75,7 @@ python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASKS --seeds $
   "Online=explore_baseline.py --utd-ratio 2 --offline-ratio 0 --no-rnd-offline"
 python tools/report.py --sweep $OUT --out $RESULTS
 # then the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills) in the same sweep folder, and the report again with
-# all six methods: HILP skills once per seed (50k steps as the VAE skills, width 128, batch 256, two seeds at a time,
+# all six methods: HILP skills once per seed (50k steps as the VAE skills, width 128, batch 256, WORKERS seeds at a time,
 # about 50-75 ms per step on one core, checkpointed every 2k steps and resumed), the same online configuration
 [ "${HILP:-1}" = 1 ] || exit 0
 pretrain_hilp() {
@@ -97,7 +89,7 @@ pretrain_hilp() {
    cp runs/*/skills.pt .) || true  # reported below
 }
 if [ "$WORKERS" = 1 ]; then
-  for seed in $SEEDS; do pretrain_hilp $seed; done
+  for seed in $SEEDS; do pretrain_hilp $seed; [ -f $HILP_DIR/seed$seed/skills.pt ] || break; done
 else
   pretrain_hilp 1 & pretrain_hilp 2 & wait
   OMP_NUM_THREADS=2 pretrain_hilp 3  # alone: both cores

@@ -4,12 +4,12 @@
 # (tools/make_ogbench_dataset.py, about 1.4 h of one core, into ~/.ogbench/data where the scripts find it), 3 seeds,
 # the AntMaze sweep's scaled-down configuration (benchmark/antmaze_cpu.sh) with Kitchen's per-domain settings, which
 # the cube tasks take by default; then the report. Re-running resumes: finished runs are skipped, interrupted ones go
-# on from their checkpoints, so it can span sessions. Outputs docs/results/cube_cpu_<task>/.
+# on from their checkpoints, so it can span sessions. Outputs docs/results/<domain>_cpu_<task>/ (cube_cpu_..., scene_cpu_...).
 #   TASK=cube-single-play-singletask-task2-v0 DATA=cube-single-play-v0 bash benchmark/cube_cpu.sh   # a cheaper pass
 #   TASK=scene-play-singletask-task2-v0 DATA=scene-play-v0 bash benchmark/cube_cpu.sh   # Scene: docs/results/scene_cpu_*
 #   HILP=1 bash benchmark/cube_cpu.sh   # then the HILP pair in the same sweep (HILP skills per seed), reported with all six
 # A smoke run of the whole pipeline: STEPS=600 OFFLINE_STEPS=20 EPISODES=4 SEEDS=1 OUT=/tmp/c/sweep
-#   SKILLS_DIR=/tmp/c/skills RESULTS=/tmp/c/results DATA_DIR=/tmp/c/data
+#   SKILLS_DIR=/tmp/c/skills HILP_DIR=/tmp/c/hilp RESULTS=/tmp/c/results DATA_DIR=/tmp/c/data
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
@@ -28,6 +28,12 @@ HILP_DIR=${HILP_DIR:-$REPO/runs/${PREFIX}_hilp_$DATA}
 HILP_STEPS=${HILP_STEPS:-$OFFLINE_STEPS}  # HILP pretraining steps per seed (as many as the VAE's)
 RESULTS=${RESULTS:-$REPO/docs/results/${PREFIX}_$TASK}
 case ${HILP:-0} in 0 | 1) ;; *) echo "error: HILP=$HILP must be 0 or 1" >&2; exit 2 ;; esac
+case $WORKERS in 1 | 2) ;; *) echo "error: WORKERS=$WORKERS must be 1 or 2" >&2; exit 2 ;; esac
+. benchmark/check_steps.sh  # check_steps: skills made for other step counts are refused
+for seed in $SEEDS; do
+  check_steps $SKILLS_DIR/seed$seed $OFFLINE_STEPS OFFLINE_STEPS
+  if [ "${HILP:-0}" = 1 ]; then check_steps $HILP_DIR/seed$seed $HILP_STEPS HILP_STEPS; fi
+done
 if [ ! -f $DATA_DIR/$DATA.npz ]; then  # OGBench's default size, or EPISODES of them for a smoke run
   python tools/make_ogbench_dataset.py --env $DATA --dataset-dir $DATA_DIR \
     ${EPISODES:+--num-episodes $EPISODES --num-val-episodes 1}

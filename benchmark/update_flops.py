@@ -7,6 +7,7 @@ these kernels; what the update takes beyond them is the elementwise work, Adam a
     OMP_NUM_THREADS=1 python benchmark/update_flops.py --out docs/benchmarks/update_flops.md
 """
 
+import os
 import statistics
 import sys
 import time
@@ -30,30 +31,29 @@ from experiment import cpu_description  # noqa: E402
 class Args:
     utd: List[int] = field(default_factory=lambda: [2, 20])
     """critic minibatch steps per update call, one table row each"""
-    rounds: int = 5
-    """timed rounds per measurement, after one warm-up; the median is reported"""
+    rounds: int = 7
+    """interleaved timed rounds per UTD (torch.bmm, eager update, compiled update), after 3 warm-up rounds"""
     threads: int = 1
     """torch threads"""
     out: str = "docs/benchmarks/update_flops.md"
     """markdown output, relative to the repository"""
 
 
-def median_seconds(function, rounds):
-    function()  # warm-up (and, compiled, the compilation)
-    times = []
-    for _ in range(rounds):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+def seconds(function):
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
 
 
-def bmm_rate(rounds):
-    """GFLOP/s of torch.bmm at the critics' hidden-layer product: 10 members of [256, 256] @ [256, 256]."""
+def critic_products(calls=50):
+    """`calls` torch.bmm calls at the critics' hidden-layer product (10 members of [256, 256] @ [256, 256]), and their
+    FLOP."""
     x, w = torch.randn(10, 256, 256), torch.randn(10, 256, 256)
-    calls = 50
-    seconds = median_seconds(lambda: [torch.bmm(x, w) for _ in range(calls)], rounds) / calls
-    return 2 * 10 * 256**3 / seconds / 1e9
+    return lambda: [torch.bmm(x, w) for _ in range(calls)], 2 * 10 * 256**3 * calls
+
+
+def spread(values):
+    return f"{statistics.median(values):.2f} [{min(values):.2f}-{max(values):.2f}]"
 
 
 def main(args):
@@ -61,23 +61,35 @@ def main(args):
         print("error: --rounds, --threads and every --utd must be at least 1", file=sys.stderr)
         sys.exit(2)
     torch.set_num_threads(args.threads)
-    rate = bmm_rate(args.rounds)
-    rows = []
+    load_before = os.getloadavg()
+    products, product_flops = critic_products()
+    rows, rates = [], []
     for utd in args.utd:
-        update = make_update(utd, "no")
-        update()
+        eager, compiled = make_update(utd, "no"), make_update(utd, "yes")
+        for _ in range(3):  # warm-up (and the compilation), as benchmark/update_profile.py
+            products(), eager(), compiled()
         with FlopCounterMode(display=False) as counter:
-            update()
+            eager()
         flops = counter.get_total_flops()
-        eager = median_seconds(update, args.rounds)
-        compiled = median_seconds(make_update(utd, "yes"), args.rounds)
-        floor = flops / rate / 1e9
-        rows.append(
-            f"| {utd} | {flops / 1e9:.2f} | {floor * 1e3:.0f} | {eager * 1e3:.0f} ({eager / floor:.2f}x) | "
-            f"{compiled * 1e3:.0f} ({compiled / floor:.2f}x) |"
+        batched = sum(
+            n for op, n in counter.get_flop_counts()["Global"].items() if "bmm" in str(op)
         )
+        # interleaved rounds: each round prices the FLOP at its own torch.bmm rate, so a drift in the machine's load
+        # moves the floor and the update together
+        floors, eager_ratios, compiled_ratios = [], [], []
+        for _ in range(args.rounds):
+            rate = product_flops / seconds(products)
+            floors.append(flops / rate)
+            eager_ratios.append(seconds(eager) / floors[-1])
+            compiled_ratios.append(seconds(compiled) / floors[-1])
+            rates.append(rate / 1e9)
+        rows.append(
+            f"| {utd} | {flops / 1e9:.2f} | {100 * batched / flops:.1f} % | {statistics.median(floors) * 1e3:.0f} |"
+            f" {spread(eager_ratios)} | {spread(compiled_ratios)} |"
+        )
+    load_after = os.getloadavg()
     command = "OMP_NUM_THREADS=1 python benchmark/update_flops.py"
-    if args.utd != [2, 20] or args.rounds != 5 or args.threads != 1:
+    if args.utd != [2, 20] or args.rounds != 7 or args.threads != 1:
         command += (
             f" --utd {' '.join(map(str, args.utd))} --rounds {args.rounds} --threads {args.threads}"
         )
@@ -87,14 +99,19 @@ def main(args):
         f"`{command} --out {args.out}`",
         "",
         f"- CPU: {cpu_description()}; torch {torch.__version__}, {args.threads} thread(s)",
-        f"- torch.bmm at the critics' product (10 x [256, 256] @ [256, 256], float32): {rate:.1f} GFLOP/s, the median"
-        f" of {args.rounds} rounds of 50 calls",
-        "- FLOP: torch's FlopCounterMode over one eager update call (products only; it counts no elementwise work)",
-        "- floor: those FLOP at the torch.bmm rate above, the time the products alone take; eager and compiled: the"
-        f" update call's wall time, the median of {args.rounds} calls after one warm-up (and the compilation)",
+        f"- load average (1, 5, 15 min) before: {' '.join(f'{x:.2f}' for x in load_before)}; after:"
+        f" {' '.join(f'{x:.2f}' for x in load_after)}",
+        f"- torch.bmm at the critics' product (10 x [256, 256] @ [256, 256], float32, 50 calls on the same operands):"
+        f" {spread(rates)} GFLOP/s over all rounds",
+        "- FLOP: torch's FlopCounterMode over one eager update call (matrix products only; it counts no elementwise"
+        " work); batched: the share in torch.bmm, the critic ensemble's products (the rest: the actor's layers)",
+        "- floor: those FLOP at the round's torch.bmm rate, the least time the products alone take with these kernels"
+        " (the update's operands change from product to product, the rate's stay in cache); eager and compiled: the"
+        f" update call's wall time over the round's floor, median [min-max] over {args.rounds} interleaved rounds"
+        " after 3 warm-up calls (and the compilation)",
         "",
-        "| UTD | GFLOP per update | floor ms | eager ms (x floor) | compiled ms (x floor) |",
-        "|-|-|-|-|-|",
+        "| UTD | GFLOP per update | batched | floor ms (median) | eager / floor | compiled / floor |",
+        "|-|-|-|-|-|-|",
         *rows,
     ]
     out = REPO / args.out

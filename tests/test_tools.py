@@ -2,6 +2,7 @@
 
 import os
 import shlex
+import signal
 import subprocess
 import sys
 
@@ -771,25 +772,73 @@ def test_every_tool_refuses_an_unknown_flag_in_its_own_words_and_writes_nothing(
     assert list(tmp_path.iterdir()) == []
 
 
+# the settings the sweep scripts read: a developer's exported ones must not change what the tests below check
+SWEEP_SETTINGS = (
+    "MAZE GOAL TASKS WORKERS HILP STEPS OFFLINE_STEPS HILP_STEPS SEEDS TASK DATA EPISODES EARLIER"
+)
+
+
+def run_sweep_script(script, tmp_path, variables):
+    """Run benchmark/<script> with every output folder in tmp_path; on a timeout its whole process group is killed,
+    so a refusal that regressed leaves no data generator running."""
+    folders = {name: str(tmp_path / name) for name in ("OUT", "SKILLS_DIR", "HILP_DIR", "RESULTS")}
+    folders |= {"DATA_DIR": str(tmp_path / "data"), "MINARI_DATASETS_PATH": str(tmp_path / "data")}
+    inherited = {k: v for k, v in os.environ.items() if k not in SWEEP_SETTINGS.split()}
+    process = subprocess.Popen(
+        ["bash", str(REPO / "benchmark" / script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env={**inherited, **folders, **variables},
+    )
+    try:
+        _, stderr = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+        pytest.fail(f"benchmark/{script} with {variables} did not stop within 60 s")
+    return process.returncode, stderr.strip().splitlines()
+
+
 @pytest.mark.parametrize(
     "script, variables, message",
     [
         ("antmaze_cpu.sh", {"MAZE": "huge"}, "MAZE=huge is not a maze with AntMaze data"),
         ("antmaze_cpu.sh", {"WORKERS": "3"}, "WORKERS=3 must be 1 or 2"),
         ("cube_cpu.sh", {"HILP": "yes"}, "HILP=yes must be 0 or 1"),
+        ("cube_cpu.sh", {"WORKERS": "0"}, "WORKERS=0 must be 1 or 2"),
         ("antmaze_cpu_8seeds.sh", {"STEPS": "1000"}, "would pool with seeds 1-3"),
     ],
 )
 def test_a_sweep_script_refuses_a_bad_setting_in_one_line_before_it_makes_anything(
     script, variables, message, tmp_path
 ):
-    # every output folder the scripts take points into tmp_path: none may appear
-    folders = {name: str(tmp_path / name) for name in ("OUT", "SKILLS_DIR", "HILP_DIR", "RESULTS")}
-    folders |= {"DATA_DIR": str(tmp_path / "data"), "MINARI_DATASETS_PATH": str(tmp_path / "data")}
-    environment = {**os.environ, **folders, **variables}
-    command = ["bash", str(REPO / "benchmark" / script)]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=60, env=environment)
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
+    returncode, lines = run_sweep_script(script, tmp_path, variables)
+    assert returncode == 2, lines
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
     assert list(tmp_path.iterdir()) == []
+
+
+SKILLS_FOLDERS = [
+    ("cube_cpu.sh", "SKILLS_DIR"),
+    ("cube_cpu.sh", "HILP_DIR"),
+    ("antmaze_cpu.sh", "SKILLS_DIR"),
+]
+
+
+@pytest.mark.parametrize("script, kind", SKILLS_FOLDERS)
+def test_a_sweep_script_refuses_skills_pretrained_for_other_steps(script, kind, tmp_path):
+    # skills left by a smoke run (20 pretraining steps) must not join a sweep of 50,000-step skills
+    import torch
+
+    (tmp_path / kind / "seed1").mkdir(parents=True)
+    torch.save({"args": {"offline_steps": 20}}, tmp_path / kind / "seed1" / "skills.pt")
+    variables = {"SEEDS": "1", "HILP": "1" if kind == "HILP_DIR" else "0"}
+    returncode, lines = run_sweep_script(script, tmp_path, variables)
+    assert (
+        returncode != 0
+        and lines[-1].startswith("error: ")
+        and "pretrained for 20 steps" in lines[-1]
+    )
+    assert sorted(path.name for path in tmp_path.iterdir()) == [kind]  # no data, no run
