@@ -274,6 +274,12 @@ def test_report_on_a_fake_sweep(tmp_path):
         f"| Fast | - | {p_value:.3f} |" in table
         and f"| Slow w/ Data | {p_value:.3f} | - |" in table
     )
+    # Fast's first goals (1,000-1,200) came before the scripts' default --learning-starts of 5,000: named
+    early = [
+        line for line in table.splitlines() if line.startswith("First goals before env step 5,000")
+    ]
+    assert len(early) == 1 and early[0].count("Fast on task-") == 6 and "Slow" not in early[0]
+    assert "Fast on task-a, seed 0, at 1,000;" in early[0]
     # which code made the reported runs: a run resumed by other code counts for both, an unfinished one for none
     assert (
         "; code: aaaaaaaaaa (11 runs), bbbbbbbbbb with uncommitted changes (1 run), unknown (not a git checkout) (1 run)."

@@ -8,7 +8,8 @@ From the TensorBoard runs of a sweep (--sweep) it writes, under --out:
 - <task>.png: eval success rate vs env steps per method, mean over seeds with a 95% bootstrap CI band;
 - first_goal.md: env steps to the first training episode that reaches the goal (the paper's Table 1), mean [95% CI]
   per method and task; runs that never reach it count as the run length (censored, marked with >); the best mean and
-  every method a Welch t-test (p = 0.05) cannot tell from it are bold; below it, every pair's Welch p-value;
+  every method a Welch t-test (p = 0.05) cannot tell from it are bold; below it, the runs whose first goal came in the
+  warm-up (before --warm-up, the runs' --learning-starts: no method has learned yet) and every pair's Welch p-value;
 - on mazes, where the scripts log charts/coverage (the fraction of the maze's free cells the training episodes have
   visited, at each evaluation): <task>_coverage.png (its curves, drawn as the success curves) and coverage.md (the
   coverage at the end of the run, mean [95% CI]);
@@ -82,6 +83,9 @@ class Args:
     earlier: tuple[str, ...] = ()
     """folders of earlier reports (their runs.csv and summary.csv) whose runs join the sweep's: more seeds for a sweep
     whose first runs' folders are gone"""
+    warm_up: int = 5000
+    """the runs' --learning-starts (the scripts' default): first_goal.md names each first goal reached before it, by
+    the warm-up policy (random actions, or skills from the VAE's prior) before any learning"""
 
 
 def read_scalars(run_dir):
@@ -656,6 +660,16 @@ def report_sweep(args, rng):
                    "run length); bold: best or not different from "
                    "it (Welch t-test, p = 0.05; no bold in a row where a run that has not reached the goal is shorter "
                    "than another run's first goal, as an unfinished one can be).\n\n" + "\n".join(table) + "\n")  # fmt: skip
+        early = [
+            f"{r['method']} on {r['task']}, seed {r['seed']}, at {r['first_goal']:,.0f}"
+            for runs in results.values()
+            for r in runs
+            if r["first_goal"] is not None and r["first_goal"] < args.warm_up
+        ]
+        if early:
+            policy = "the warm-up policy (random actions, or skills from the VAE's prior) before any learning"
+            before = f"First goals before env step {args.warm_up:,} (--learning-starts), reached by {policy}"
+            file.write(f"\n{before}: {'; '.join(early)}.\n")
         p_values = first_goal_p_values(results, methods, tasks)
         if p_values:
             file.write("\nWelch's t-test p-value of each pair of methods with at least two seeds on the same "
