@@ -18,6 +18,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
+from experiment import cpu_description  # noqa: E402
 
 
 def load(name):
@@ -114,7 +115,8 @@ if __name__ == "__main__":
 
     lines = [f"# Offline phases at the reference configurations\n\nCommand: `python benchmark/offline_speed.py` "
              f"({args.rounds} rounds x {args.steps} steps after 3 warm-up steps; torch {torch.__version__}, "
-             f"{torch.get_num_threads()} threads, {os.cpu_count()} CPUs).\n", "| phase | configuration | median ms per step "
+             f"{torch.get_num_threads()} threads, {os.cpu_count()} CPUs;\n{cpu_description()}).\n",
+             "| phase | configuration | median ms per step "
              "[min-max over rounds] | steps/s | projected 1M steps |", "|-|-|-|-|-|"]  # fmt: skip
     for name, config, step in [
         ("VAE skills (supe.py, online_traj_skill.py)", f"batch {args.batch_size} segments of H={args.horizon}, width "

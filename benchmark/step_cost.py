@@ -25,6 +25,8 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
+from experiment import cpu_description  # noqa: E402
+
 CONFIGS = {"paper": [], "sweep": ["--hidden-dim", "64", "--utd-ratio", "2"]}
 SKILL_FLAGS = [
     "--offline-steps",
@@ -184,6 +186,8 @@ if __name__ == "__main__":
         "",
         f"`python benchmark/step_cost.py --script {args.script} --config {args.config} --env-steps {args.env_steps} "
         f"--learning-starts {args.learning_starts} --compile {args.compile}` (the run: `{args.script} {' '.join(flags)}`)",
+        "",
+        f"{cpu_description()}.",
         "",
         f"{args.env_steps} env steps, {args.env_steps - args.learning_starts} of them with learning; the loop took "
         f"{loop:.1f} s, **{loop * per_step:.1f} ms per env step** ({setup:.1f} s of setup and evaluation apart).",

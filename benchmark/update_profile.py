@@ -21,6 +21,7 @@ from torch.profiler import profile
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 import explore_baseline  # noqa: E402
+from experiment import cpu_description  # noqa: E402
 
 
 @dataclass
@@ -84,7 +85,7 @@ def main(args):
         "",
         f"`python benchmark/update_profile.py --compile {args.compile} --utd {args.utd} --threads {args.threads}`",
         "",
-        f"torch {torch.__version__}, {args.threads} thread(s); {args.calls} calls after 3 warm-up calls, "
+        f"{cpu_description()}; torch {torch.__version__}, {args.threads} thread(s); {args.calls} calls after 3 warm-up calls, "
         f"{seconds * 1e3:.0f} ms per call under the profiler. Self time: the time in an operator or kernel itself, "
         "not in what it calls; kernels named `graph_*_cpp_fused_*` are Inductor's generated C++ (the fused "
         "elementwise and reduction work), `aten::bmm` the ensemble's matrix products, `aten::_fused_adam_` Adam.",

@@ -11,7 +11,6 @@ import copy
 import importlib.util
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -25,6 +24,8 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
+from experiment import cpu_description  # noqa: E402
+
 spec = importlib.util.spec_from_file_location("explore_baseline", REPO / "explore_baseline.py")
 explore = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(explore)
@@ -212,7 +213,7 @@ if __name__ == "__main__":
         "config": vars(args),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
-        "cpu": platform.processor() or platform.machine(),
+        "cpu": cpu_description(),
         "command": "python benchmark/update_speed.py",
         "median_ms": {},
         "speedup_vs_loop": {},
@@ -222,7 +223,7 @@ if __name__ == "__main__":
         f"3x{args.hidden_dim}, obs {args.obs_dim}, action {args.action_dim})",
         "",
         f"Command: `python benchmark/update_speed.py` ({args.rounds - 1} timed rounds x {args.calls} calls, interleaved; "
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs).",
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs; {cpu_description()}).",
         "",
         "| variant | median ms per call | [min-max over rounds] | speed-up vs loop (median of per-round ratios) |",
         "|-|-|-|-|",

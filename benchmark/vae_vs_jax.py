@@ -20,7 +20,6 @@ Both draw from the same synthetic data set of `--dataset-size` transitions (AntM
 import importlib.util
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -35,6 +34,8 @@ from vs_jax import Worker
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
+from experiment import cpu_description  # noqa: E402
+
 JAX_WORKER = Path(__file__).resolve().parent / "jax_vae_worker.py"
 PIECES = ["vae_step", "sample"]
 EPISODE = 1000  # steps per synthetic episode (AntMaze's); segments stay inside one
@@ -246,7 +247,7 @@ def driver(args):
         f"`{command}`",
         "",
         f"torch {torch.__version__}; jax {' / flax '.join(versions[:2])} / optax {versions[2] if len(versions) > 2 else '?'};"
-        f" {platform.machine()}, {os.cpu_count()} CPUs; obs {args.obs_dim}, action {args.action_dim}, batch "
+        f" {cpu_description()}, {os.cpu_count()} CPUs; obs {args.obs_dim}, action {args.action_dim}, batch "
         f"{args.batch_size} segments of H={args.horizon}, z {args.skill_dim}, obs MLP and 2 bidirectional GRU layers of "
         f"{args.hidden_dim}, prior and decoder {args.hidden_dim}-{args.hidden_dim}; segments drawn from "
         f"{args.dataset_size:,} synthetic transitions; {args.rounds - 1} timed rounds of {args.calls} steps, the first "
