@@ -289,6 +289,18 @@ def load_skills(path, skills, kind, expected):
     skills.load_state_dict(saved["skills"])
 
 
+def check_writable(path, flag="--out"):
+    """Refuse an output path that cannot be written, before any work is done: the nearest folder of it that exists
+    must be a writable folder (a tool's output is written only at its end)."""
+    target = os.path.abspath(path)
+    existing = target
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    folder = existing if existing != target or os.path.isdir(target) else os.path.dirname(target)
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+        fail(f"{flag} {path} cannot be written: {folder} is not a writable folder")
+
+
 def next_multiple(step, every):
     """The first multiple of `every` after `step` (never, if `every` is 0): when the next evaluation or
     checkpoint is due, as skills move the step on by several env steps at a time."""

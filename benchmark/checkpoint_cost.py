@@ -121,8 +121,8 @@ if __name__ == "__main__":
     options = tyro.cli(Args)
     if not options.buffer_rows or min(options.buffer_rows) < 1 or options.updates < 1:
         raise SystemExit("error: --buffer-rows and --updates must be positive")
-    if options.out and not os.path.isdir(os.path.dirname(os.path.abspath(options.out))):
-        raise SystemExit(f"error: --out {options.out}: its folder does not exist")
+    if options.out:
+        experiment.check_writable(options.out)
     torch.manual_seed(0)
     cpu = experiment.cpu_description()
     threads = torch.get_num_threads()

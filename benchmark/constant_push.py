@@ -19,6 +19,7 @@ import tyro
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 import tasks  # noqa: E402  (the task table and the env wrappers the methods use)
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
 
 
 @dataclass
@@ -49,6 +50,7 @@ def push(task, action, seed):
 
 
 def main(args):
+    check_writable(args.out)
     for task_id in args.tasks:
         task = tasks.TASKS.get(task_id)
         if task is None or task.domain != "pointmaze":

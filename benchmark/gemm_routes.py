@@ -42,6 +42,9 @@ import torch
 import torch.nn.functional as F
 import tyro
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
+
 PRODUCTS = ["forward", "dX", "dW"]
 PRODUCT_NAMES = {"forward": "forward x@W+b", "dX": "dX = dY@W^T", "dW": "dW = X^T@dY"}
 BASELINE = "torch.bmm"
@@ -677,6 +680,7 @@ def median_range(values, digits=2):
 
 
 def main(args):
+    check_writable(args.out)
     if os.environ.get("OMP_NUM_THREADS") != "1":
         fail("run with OMP_NUM_THREADS=1 (MKL, oneDNN and numpy's OpenBLAS read it at start)")
     if args.rounds < 2 or args.block_ms <= 0 or args.members < 1:

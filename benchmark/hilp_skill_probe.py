@@ -111,6 +111,8 @@ def load_hilp(path, task, trained=True):
 
 
 def main(args):
+    if args.out:
+        experiment.check_writable(args.out)
     task = tasks.TASKS.get(args.env)
     if task is None or task.domain != "pointmaze":
         point_mazes = [name for name, task in tasks.TASKS.items() if task.domain == "pointmaze"]

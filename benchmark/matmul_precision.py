@@ -19,6 +19,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
 
 # run by the JAX python: prints one "precision ms max_error" line per setting
 JAX_SNIPPET = """
@@ -80,6 +81,7 @@ def torch_rows(calls):
 
 
 def main(args):
+    check_writable(args.out)
     rows = torch_rows(args.calls)
     if args.jax_python:
         env = {

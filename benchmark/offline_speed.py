@@ -18,7 +18,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 
 def load(name):
@@ -77,6 +77,7 @@ def median_step_time(step, rounds, steps):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     torch.manual_seed(0)
     vae = supe.SkillVAE(
         args.obs_dim, args.action_dim, args.hidden_dim, args.skill_dim, args.horizon

@@ -25,7 +25,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 CONFIGS = {"paper": [], "sweep": ["--hidden-dim", "64", "--utd-ratio", "2"]}
 SKILL_FLAGS = [
@@ -101,6 +101,7 @@ def timed_env(env, timers):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     if not 0 <= args.learning_starts < args.env_steps:
         raise SystemExit("error: --learning-starts must be in [0, --env-steps)")
     script = REPO / args.script

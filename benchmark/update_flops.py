@@ -24,7 +24,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmark"))
 from update_profile import make_update  # noqa: E402
 
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 
 @dataclass
@@ -57,6 +57,7 @@ def spread(values):
 
 
 def main(args):
+    check_writable(args.out)
     if args.rounds < 1 or args.threads < 1 or not args.utd or min(args.utd) < 1:
         print("error: --rounds, --threads and every --utd must be at least 1", file=sys.stderr)
         sys.exit(2)

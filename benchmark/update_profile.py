@@ -21,7 +21,7 @@ from torch.profiler import profile
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 import explore_baseline  # noqa: E402
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 
 @dataclass
@@ -65,6 +65,7 @@ def make_update(utd, compile_mode):
 
 
 def main(args):
+    check_writable(args.out)
     torch.set_num_threads(args.threads)
     if args.compile == "yes":
         inductor_config.cpp.enable_kernel_profile = True  # one profiler row per generated kernel

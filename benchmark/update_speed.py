@@ -24,7 +24,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 spec = importlib.util.spec_from_file_location("explore_baseline", REPO / "explore_baseline.py")
 explore = importlib.util.module_from_spec(spec)
@@ -129,6 +129,7 @@ def random_batch(rows, obs_dim, action_dim):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     settings = Settings(args)
     torch.manual_seed(0)
     rows = args.batch_size * args.utd_ratio

@@ -34,7 +34,7 @@ from vs_jax import Worker
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task module the scripts import
-from experiment import cpu_description  # noqa: E402
+from experiment import check_writable, cpu_description  # noqa: E402
 
 JAX_WORKER = Path(__file__).resolve().parent / "jax_vae_worker.py"
 PIECES = ["vae_step", "sample"]
@@ -273,4 +273,5 @@ def driver(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     torch_worker(args) if args.role == "worker" else driver(args)

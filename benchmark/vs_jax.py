@@ -42,7 +42,7 @@ import tyro
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the task and run modules the scripts import
-from experiment import cpu_description  # noqa: E402  (the CPU's model and ISA flags)
+from experiment import check_writable, cpu_description  # noqa: E402  (the CPU's model and ISA flags)
 
 JAX_WORKER = Path(__file__).resolve().parent / "jax_rlpd_worker.py"
 PIECES = ["update", "rnd_reward", "rm_mask", "rm_update", "rnd_update", "sample"]
@@ -350,4 +350,5 @@ def driver(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     torch_worker(args) if args.role == "worker" else driver(args)

@@ -1,6 +1,7 @@
 """tools/: the maze dataset generator (determinism, episode structure, planner) and the curve/table report."""
 
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -848,3 +849,28 @@ def test_a_sweep_script_refuses_skills_pretrained_for_other_steps(script, kind, 
         and "pretrained for 20 steps" in lines[-1]
     )
     assert sorted(path.name for path in tmp_path.iterdir()) == [kind]  # no data, no run
+
+
+# every tool with an output path flag, an Args field `out` or `out_dir` (the dataset makers check theirs in their own
+# words)
+WRITERS = [p for p in PROGRAMS if re.search(r"^    out(_dir)?: ", (REPO / p).read_text(), re.M)]
+OUTPUT_FLAGS = {p: "--out-dir" if p.endswith("train_ant_expert.py") else "--out" for p in WRITERS}
+
+
+@pytest.mark.parametrize("program", sorted(OUTPUT_FLAGS))
+def test_every_tool_refuses_an_output_it_cannot_write_before_it_starts(program, tmp_path):
+    # a path below a file cannot be made, not even by root: the tool must say so at once, not after its work
+    (tmp_path / "a_file").write_text("")
+    out = tmp_path / "a_file" / "out"
+    required = (
+        ["--skill-checkpoints", "skills.pt"] if program.endswith("hilp_skill_probe.py") else []
+    )
+    command = [sys.executable, str(REPO / program), *required, OUTPUT_FLAGS[program], str(out)]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert (
+        lines[-1]
+        == f"error: --{OUTPUT_FLAGS[program][2:]} {out} cannot be written: {tmp_path / 'a_file'} is not a writable folder"
+    )
+    assert [path.name for path in tmp_path.iterdir()] == ["a_file"]

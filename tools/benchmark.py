@@ -31,6 +31,8 @@ from typing import List, Optional
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
 
 
 @dataclass
@@ -209,6 +211,7 @@ def execute(run, threads_per_run=1):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     lowest = {"workers": 1, "threads_per_run": 1, "checkpoint_frequency": 0, "slurm_timeout_min": 1,
               "slurm_cpus_per_task": 1, "slurm_gpus_per_task": 0, "slurm_parallelism": 1}  # fmt: skip
     for name, low in lowest.items():

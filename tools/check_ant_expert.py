@@ -15,10 +15,14 @@ import platform
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal, Optional
 
 import torch
 import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import make_maze_dataset as generator  # noqa: E402  (the planner, the controller and the maze tasks)
@@ -72,6 +76,8 @@ def cpu_model():
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    if args.out:
+        check_writable(args.out)
     if args.episodes < 1 or not args.noise >= 0:
         generator.fail("--episodes must be >= 1 and --noise >= 0")
     torch.set_num_threads(1)

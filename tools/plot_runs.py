@@ -20,6 +20,9 @@ from typing import List
 import numpy as np
 import tyro
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
+
 
 @dataclass
 class Args:
@@ -85,6 +88,7 @@ def read_groups(args):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     groups = read_groups(args)
     import matplotlib
 

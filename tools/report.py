@@ -54,6 +54,9 @@ from rliable import library as rly
 from rliable import metrics
 from scipy import stats
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
+
 SUMMARY_COLUMNS = [
     "method",
     "task",
@@ -715,6 +718,7 @@ def report_sweep(args, rng):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    check_writable(args.out)
     if args.bootstrap < 1:
         print(
             f"error: --bootstrap {args.bootstrap} must be >= 1 (resamples of every bootstrap)",

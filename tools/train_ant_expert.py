@@ -40,6 +40,9 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the run module
+from experiment import check_writable  # noqa: E402  (an output path is checked before any work)
+
 CHECKPOINT_KIND = "ant_expert_sac"
 CHECKPOINT_VERSION = 3  # 3: tensors and plain values only, read with weights_only=True
 
@@ -501,6 +504,7 @@ def save_actor(path, actor, args, obs_dim, action_dim, step):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     check_args(args)
+    check_writable(args.out_dir, "--out-dir")
     out_dir = Path(args.out_dir)
     checkpoint_path = out_dir / "checkpoint.pt"
     if not args.resume and checkpoint_path.exists():
