@@ -38,18 +38,23 @@ if [ ! -f $DATA_DIR/$DATA.npz ]; then  # OGBench's default size, or EPISODES of 
   python tools/make_ogbench_dataset.py --env $DATA --dataset-dir $DATA_DIR \
     ${EPISODES:+--num-episodes $EPISODES --num-val-episodes 1}
 fi
-# VAE skills once per seed, shared by the two methods that use them, one seed at a time; checkpointed every 5k steps,
-# and an interrupted pretraining resumes
-for seed in $SEEDS; do
-  folder=$SKILLS_DIR/seed$seed
-  [ -f $folder/skills.pt ] && continue
-  mkdir -p $folder
-  (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
-   python $REPO/supe.py --env $TASK --dataset-path $DATA_DIR/$DATA.npz --offline-steps $OFFLINE_STEPS \
-     --vae-hidden-dim 128 --total-timesteps 0 --seed $seed --exp-name skills --checkpoint-frequency 5000 \
-     ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) ||
-    { echo "pretraining failed: $folder/log.txt"; exit 1; }
-done
+# skills once per seed, one seed at a time, into <folder>/seed<k>/skills.pt; a pretraining is checkpointed and an
+# interrupted one resumes
+pretrain() {  # <skills folder> <script> <its pretraining flags>...
+  local skills_dir=$1 script=$2 seed folder checkpoint
+  shift 2
+  for seed in $SEEDS; do
+    folder=$skills_dir/seed$seed
+    [ -f $folder/skills.pt ] && continue
+    mkdir -p $folder
+    (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
+     python $REPO/$script --env $TASK --dataset-path $DATA_DIR/$DATA.npz "$@" --total-timesteps 0 --seed $seed \
+       --exp-name skills ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) ||
+      { echo "pretraining failed: $folder/log.txt"; exit 1; }
+  done
+}
+# VAE skills, shared by the two methods that use them, checkpointed every 5k steps
+pretrain $SKILLS_DIR supe.py --offline-steps $OFFLINE_STEPS --vae-hidden-dim 128 --checkpoint-frequency 5000
 # the shared configuration: 64-wide critics and actor, 10 critics, batch 256, 2 critic steps per env step
 # (ExPLORe/Online: UTD 2; skill methods: 4 update calls of UTD 2 per 4-step skill)
 COMMON="--dataset-path $DATA_DIR/$DATA.npz --hidden-dim 64 --total-timesteps $STEPS --eval-frequency 5000"
@@ -63,16 +68,8 @@ python tools/report.py --sweep $OUT --out $RESULTS
 # the HILP pair (HILP w/ Offline Data, Online w/ HILP Skills): HILP skills once per seed (width 128, batch 256,
 # checkpointed every 2k steps and resumed), the same online configuration, and the report again with all six methods
 [ "${HILP:-0}" = 1 ] || exit 0
-for seed in $SEEDS; do
-  folder=$HILP_DIR/seed$seed
-  [ -f $folder/skills.pt ] && continue
-  mkdir -p $folder
-  (cd $folder && checkpoint=$(ls $PWD/runs/*/checkpoint.pt 2>/dev/null | head -1 || true) &&
-   python $REPO/hilp_offline.py --env $TASK --dataset-path $DATA_DIR/$DATA.npz --offline-steps $HILP_STEPS \
-     --hilp-hidden-dim 128 --hilp-batch-size 256 --total-timesteps 0 --seed $seed --exp-name skills \
-     --checkpoint-frequency 2000 ${checkpoint:+--resume $checkpoint} >> log.txt 2>&1 && cp runs/*/skills.pt .) ||
-    { echo "HILP pretraining failed: $folder/log.txt"; exit 1; }
-done
+pretrain $HILP_DIR hilp_offline.py --offline-steps $HILP_STEPS --hilp-hidden-dim 128 --hilp-batch-size 256 \
+  --checkpoint-frequency 2000
 HILP_SKILLS="--utd-ratio 2 --updates-per-step 4 --hilp-hidden-dim 128 --skill-checkpoint $HILP_DIR/seed{seed}/skills.pt"
 python tools/benchmark.py --out $OUT --workers $WORKERS --tasks $TASK --seeds $SEEDS --extra="$COMMON" --methods \
   "HILP w/ Offline Data=hilp_offline.py $HILP_SKILLS" \
