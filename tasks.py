@@ -307,6 +307,7 @@ def make_env(task, eval_env=False, video_folder=None, video_every=1):
             render_mode=render_mode,
             **extra,
         )
+        remove_model_file(env)
     if video_folder:  # the first episode of every evaluation round
         env = gym.wrappers.RecordVideo(
             env,
@@ -321,6 +322,16 @@ def make_env(task, eval_env=False, video_folder=None, video_every=1):
     )
     env = gym.wrappers.RecordEpisodeStatistics(env)
     return gym.wrappers.ClipAction(env)
+
+
+def remove_model_file(env):
+    """Delete the MuJoCo model file a maze env leaves in the temporary folder once its model is
+    compiled: gymnasium-robotics' mazes and OGBench's write one per env and never remove it."""
+    inner = env.unwrapped
+    path = getattr(inner, "tmp_xml_file_path", None) or getattr(inner, "fullpath", "")
+    if os.path.dirname(path) == tempfile.gettempdir() and os.path.isfile(path):
+        os.remove(path)
+    return env
 
 
 def training_reward(task, reward):
@@ -702,9 +713,10 @@ def ogbench_env(task, render_mode=None):
     # the manipulation envs build their action space anew at every use, with a warning about its
     # float64 bounds
     warnings.filterwarnings("ignore", message=".*precision lowered by casting to float32")
-    return ogbench.make_env_and_datasets(
+    env = ogbench.make_env_and_datasets(
         task.name, env_only=True, max_episode_steps=task.max_episode_steps, **extra
     )
+    return remove_model_file(env)
 
 
 def _ogbench_dataset(task, dataset_id, dataset_path):

@@ -61,12 +61,13 @@ def make_synthetic_dataset(num_episodes=1000, steps=1000, seed=0):
                 truncations=truncations,
             )
         )
-    spec = gym.make(
+    env = gym.make(
         task.gym_id,
         maze_map=[list(r) for r in task.maze_map],
         continuing_task=True,
         include_cfrc_ext_in_observation=False,
-    ).spec
+    )
+    spec = tasks.remove_model_file(env).spec
     minari.create_dataset_from_buffers(
         DATASET,
         episodes,

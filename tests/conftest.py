@@ -45,6 +45,7 @@ def collect_random_episodes(task_name, num_episodes, seed):
         max_episode_steps=task.max_episode_steps,
         **extra,
     )
+    tasks.remove_model_file(env)
     env.action_space.seed(seed)
     episodes = []
     for index in range(num_episodes):

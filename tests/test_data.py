@@ -3,6 +3,7 @@ docs/explore_baseline.md."""
 
 import subprocess
 import sys
+import tempfile
 import time
 from types import SimpleNamespace
 
@@ -301,3 +302,24 @@ def test_every_task_builds_and_the_task_module_needs_no_torch():
     code = "import sys, tasks; sys.exit('torch' in sys.modules)"
     # usable alone, without torch
     assert subprocess.run([sys.executable, "-c", code], cwd=REPO).returncode == 0
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "antmaze-tiny-v0",
+        "pointmaze-tiny-v0",
+        "antmaze-ultra-diverse-v0",
+        "humanoidmaze-medium-navigate-singletask-v0",
+        "antsoccer-arena-navigate-singletask-v0",
+    ],
+)
+def test_an_env_leaves_no_model_file_behind(name, tmp_path, monkeypatch):
+    # gymnasium-robotics' and OGBench's mazes write their MuJoCo model into the temporary folder,
+    # one file per env, and never remove it: thousands of files after a sweep
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    env = tasks.make_env(tasks.TASKS[name])
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    env.close()
+    assert list(tmp_path.iterdir()) == []

@@ -40,7 +40,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from train_ant_expert import Actor  # noqa: E402  (the directional ant policy)
 
-from tasks import TASKS, D4RLAntMaze  # noqa: E402  (the task table and the D4RL ant's maze)
+from tasks import TASKS, D4RLAntMaze, remove_model_file  # noqa: E402  (the task table, the D4RL ant)
 
 
 @dataclass
@@ -185,22 +185,24 @@ def make_collection_env(task, episode_length):
     layout = [[1 if cell == 1 else 0 for cell in row] for row in task.maze_map]
     if task.domain == "antmaze":  # the D4RL ant, whose goals the collection loop sets itself
         return gym.wrappers.TimeLimit(D4RLAntMaze(layout, continuing=True), episode_length)
-    return gym.make(
+    env = gym.make(
         task.gym_id,
         maze_map=layout,
         continuing_task=True,
         reset_target=True,
         max_episode_steps=episode_length,
     )
+    return remove_model_file(env)
 
 
 def make_eval_env_spec(task):
-    return gym.make(
+    env = gym.make(
         task.gym_id,
         maze_map=[list(row) for row in task.maze_map],
         continuing_task=False,
         max_episode_steps=task.max_episode_steps,
-    ).spec
+    )
+    return remove_model_file(env).spec
 
 
 def episode_buffer(index, seed, observations, actions, rewards, infos):
