@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import torch
 import tyro
 
 REPO = Path(__file__).resolve().parents[1]
@@ -188,7 +189,7 @@ if __name__ == "__main__":
         f"`python benchmark/step_cost.py --script {args.script} --config {args.config} --env-steps {args.env_steps} "
         f"--learning-starts {args.learning_starts} --compile {args.compile}` (the run: `{args.script} {' '.join(flags)}`)",
         "",
-        f"{cpu_description()}.",
+        f"{cpu_description()}; {torch.get_num_threads()} torch thread(s).",
         "",
         f"{args.env_steps} env steps, {args.env_steps - args.learning_starts} of them with learning; the loop took "
         f"{loop:.1f} s, **{loop * per_step:.1f} ms per env step** ({setup:.1f} s of setup and evaluation apart).",
