@@ -330,7 +330,8 @@ def remove_model_file(env):
     inner = env.unwrapped
     path = getattr(inner, "tmp_xml_file_path", None) or getattr(inner, "fullpath", "")
     if os.path.dirname(path) == tempfile.gettempdir() and os.path.isfile(path):
-        os.remove(path)
+        with contextlib.suppress(OSError):  # Windows refuses while OGBench keeps the file open
+            os.remove(path)
     return env
 
 

@@ -4,6 +4,7 @@ and clipped actions), under random actions: what acting costs beside the updates
     python benchmark/env_speed.py         # writes docs/benchmarks/env_speed.md
 """
 
+import importlib.metadata
 import os
 import statistics
 import sys
@@ -77,12 +78,15 @@ def main(args):
         )
         print(rows[-1], flush=True)
     load = " ".join(f"{value:.2f}" for value in os.getloadavg())
+    libraries = ("mujoco", "gymnasium", "gymnasium-robotics", "ogbench", "numpy")
+    versions = ", ".join(f"{name} {importlib.metadata.version(name)}" for name in libraries)
     lines = [
         "# One env step of each domain, random actions, one process",
         "",
         f"`python benchmark/env_speed.py --rounds {args.rounds} --steps {args.steps}`",
         "",
         f"- CPU: {cpu_description()}; load average (1, 5, 15 min) at the end: {load}",
+        f"- {versions}; {os.cpu_count()} CPUs; MuJoCo steps on one thread",
         f"- {args.rounds} rounds of {args.steps} steps per env after 20 warm-up steps; resets are not timed. The env is",
         "  built by `tasks.make_env`, as the scripts build it (flat observation, episode statistics, clipped actions).",
         "",
@@ -90,6 +94,7 @@ def main(args):
         "|-|-|-|-|",
         *rows,
     ]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     with open(args.out, "w") as file:
         file.write("\n".join(lines) + "\n")
     print(f"wrote {args.out}")

@@ -52,6 +52,7 @@ def collect_ogbench_dataset(path, task, num_trajectories, steps, seed, at_goal=(
     The steps of the first trajectory listed in `at_goal` start with the agent put on the task's goal, and the step after
     them back at its start (mazes only)."""
     env = ogbench.make_env_and_datasets(task.dataset_id, env_only=True, terminate_at_goal=False)
+    tasks.remove_model_file(env)
     if at_goal:  # the goal the single-task env sets at its reset, which OGBench's relabelling reads
         single_task = tasks.ogbench_env(task)
         single_task.reset(seed=0)

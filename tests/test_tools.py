@@ -60,7 +60,7 @@ def test_generator_is_deterministic_with_d4rl_diverse_episode_structure(datasets
     )
     assert cells == {(1, 1), (1, 2), (1, 3), (2, 3), (3, 1), (3, 2), (3, 3)}
     # the task's start and goal, ending at the goal
-    eval_env = dataset.recover_environment(eval_env=True).unwrapped
+    eval_env = tasks.remove_model_file(dataset.recover_environment(eval_env=True)).unwrapped
     assert eval_env.continuing_task is False and eval_env.maze.maze_map[3][1] == "g"
 
 
