@@ -196,7 +196,8 @@ def test_the_data_reads_and_relabels_as_ogbench_s_loader(ogbench_files, domain):
     task, path = tasks.TASKS[RUN_TASKS[domain]], str(ogbench_files[domain])
     data, _ = tasks.load_dataset(task, tasks.make_env(task), dataset_path=path)
     # OGBench's own entry point, which also needs the -val file
-    _, expected, _ = ogbench.make_env_and_datasets(task.name, dataset_path=path)
+    env, expected, _ = ogbench.make_env_and_datasets(task.name, dataset_path=path)
+    tasks.remove_model_file(env)
     np.testing.assert_array_equal(data.observations, expected["observations"])
     np.testing.assert_array_equal(data.next_observations, expected["next_observations"])
     np.testing.assert_array_equal(data.actions, expected["actions"])
